@@ -1,0 +1,117 @@
+"""Saving predictors and shields as data: arrays plus a JSON header, never pickles.
+
+A file is a NumPy ``.npz`` archive (a zip with a CRC per member, so truncation and
+corruption are detected) holding the arrays of the object and one member ``__header__``:
+UTF-8 JSON bytes with the format name and version, the kind of object, the backend and
+its parameters, and the shape and dtype of every array. Loading uses
+``allow_pickle=False`` and checks every array against the header.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shieldkit.errors import PersistenceError
+
+FORMAT_NAME = "shieldkit"
+FORMAT_VERSION = 1
+_HEADER_KEY = "__header__"
+
+
+def write_archive(path: str | os.PathLike, header: dict[str, Any],
+                  arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` and ``header`` to ``path`` atomically (temporary file + rename).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; ``.npz`` is not appended.
+    header : dict
+        JSON-serialisable description of the object (the format fields are added here).
+    arrays : dict of str to ndarray
+        Named arrays; names must not start with ``__``.
+    """
+    path = Path(path)
+    full_header = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, **header,
+                   "arrays": {name: {"shape": list(a.shape), "dtype": a.dtype.str}
+                              for name, a in arrays.items()}}
+    header_bytes = np.frombuffer(json.dumps(full_header, sort_keys=True).encode(), np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **{_HEADER_KEY: header_bytes}, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
+                                                                  dict[str, np.ndarray]]:
+    """Read a file written by :func:`write_archive` and check it against its header.
+
+    Parameters
+    ----------
+    path : path-like
+    kind : str
+        The expected ``header["kind"]`` (``"predictor"`` or ``"shield"``).
+
+    Returns
+    -------
+    header : dict
+    arrays : dict of str to ndarray
+
+    Raises
+    ------
+    PersistenceError
+        If the file is missing, truncated, corrupted, not a shieldkit file, of another
+        format version or kind, or an array's shape or dtype differs from the header.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise PersistenceError(f"path == {str(path)!r}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            members = {name: archive[name] for name in archive.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
+        raise PersistenceError(
+            f"{str(path)!r} is not a readable shieldkit file (truncated or corrupted?): {exc}"
+        ) from None
+    if _HEADER_KEY not in members:
+        raise PersistenceError(f"{str(path)!r} has no shieldkit header")
+    try:
+        header = json.loads(members.pop(_HEADER_KEY).tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PersistenceError(f"{str(path)!r} has a corrupted header: {exc}") from None
+    if header.get("format") != FORMAT_NAME:
+        raise PersistenceError(f"{str(path)!r} is not a shieldkit file "
+                               f"(format == {header.get('format')!r})")
+    if header.get("format_version") != FORMAT_VERSION:
+        raise PersistenceError(
+            f"{str(path)!r} has format_version == {header.get('format_version')!r}; this "
+            f"shieldkit reads version {FORMAT_VERSION}"
+        )
+    if header.get("kind") != kind:
+        raise PersistenceError(f"{str(path)!r} holds a {header.get('kind')!r}, "
+                               f"expected a {kind!r}")
+    expected = header.get("arrays", {})
+    if set(expected) != set(members):
+        raise PersistenceError(f"{str(path)!r}: arrays {sorted(members)} do not match the "
+                               f"header's {sorted(expected)}")
+    for name, spec in expected.items():
+        array = members[name]
+        if list(array.shape) != spec["shape"] or array.dtype.str != spec["dtype"]:
+            raise PersistenceError(
+                f"{str(path)!r}: array {name!r} has shape {array.shape} and dtype "
+                f"{array.dtype.str}, the header says {tuple(spec['shape'])} and {spec['dtype']}"
+            )
+    return header, members

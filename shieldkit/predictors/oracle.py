@@ -1,0 +1,111 @@
+"""Oracle predictor: the ground truth of an environment model. Exact by construction."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from shieldkit.errors import InvalidInputError
+from shieldkit.predictors.base import EffectPredictor
+
+
+@runtime_checkable
+class SafetyModel(Protocol):
+    """An exact model of which actions lead into the unsafe set.
+
+    Attributes
+    ----------
+    n_actions : int
+    n_features : int
+        Length of the state vector the model reads.
+    """
+
+    n_actions: int
+    n_features: int
+
+    def unsafe_actions(self, state: np.ndarray) -> np.ndarray:
+        """Boolean array (n_actions,): which actions from ``state`` are unsafe."""
+        ...
+
+
+class OraclePredictor(EffectPredictor):
+    """Risk 1.0 for an action the model says is unsafe, else 0.0.
+
+    Needs no data: it is usable without ``fit`` (``fit`` accepts and ignores data). Its
+    guarantee is exactly the model's: with the environment's own transition model
+    (``CliffWalkingModel``, ``CartPoleModel``) the shield permits an action exactly when
+    the environment's step does not enter the unsafe set.
+
+    Parameters
+    ----------
+    model : SafetyModel
+    """
+
+    def __init__(self, model: SafetyModel):
+        self.model = model
+
+    @property
+    def n_features_in_(self) -> int:  # type: ignore[override]
+        return self._model_attr("n_features")
+
+    @property
+    def n_actions_(self) -> int:  # type: ignore[override]
+        return self._model_attr("n_actions")
+
+    @n_features_in_.setter
+    def n_features_in_(self, value: int) -> None:
+        pass  # fixed by the model; the setter lets the shared load path assign it
+
+    @n_actions_.setter
+    def n_actions_(self, value: int) -> None:
+        pass
+
+    def _model_attr(self, name: str) -> int:
+        if not isinstance(self.model, SafetyModel):
+            raise InvalidInputError(
+                f"model == {self.model!r}, must provide n_actions, n_features and "
+                f"unsafe_actions(state) (the SafetyModel protocol)")
+        return int(getattr(self.model, name))
+
+    @property
+    def known_unsafe_(self) -> None:
+        return None
+
+    @known_unsafe_.setter
+    def known_unsafe_(self, value: Any) -> None:
+        pass
+
+    @property
+    def _all_actions(self) -> np.ndarray:
+        return np.arange(self.n_actions_)
+
+    @_all_actions.setter
+    def _all_actions(self, value: Any) -> None:
+        pass
+
+    def fit(self, states: Any = None, actions: Any = None, unsafe: Any = None
+            ) -> OraclePredictor:
+        """No-op (the oracle needs no data); returns self."""
+        self._model_attr("n_actions")
+        return self
+
+    def _fit(self, states: np.ndarray, actions: np.ndarray, unsafe: np.ndarray) -> None:
+        pass
+
+    def _predict_proba(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        batch = getattr(self.model, "unsafe_batch", None)
+        if batch is not None:
+            return np.asarray(batch(states, actions), dtype=np.float64)
+        unsafe_actions = self.model.unsafe_actions
+        return np.fromiter((unsafe_actions(s)[a] for s, a in zip(states, actions, strict=True)),
+                           np.float64, len(states))
+
+    def _risk(self, state: np.ndarray) -> np.ndarray:
+        return np.asarray(self.model.unsafe_actions(state), dtype=np.float64)
+
+    def _get_arrays(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray], extra: dict[str, Any]) -> None:
+        pass
