@@ -88,7 +88,7 @@ def check_states(states: object, *, n_features: int | None = None,
         bad = np.argwhere(~np.isfinite(array))[0]
         raise InvalidInputError(
             f"{name} must hold finite values; {name}[{bad[0]}, {bad[1]}] == "
-            f"{array[bad[0], bad[1]]!r}"
+            f"{array[bad[0], bad[1]].item()!r}"
         )
     return np.ascontiguousarray(array)
 
@@ -123,9 +123,11 @@ def check_actions(actions: object, *, n_samples: int, n_actions: int | None,
             f"{name} has shape {array.shape}, expected ({n_samples},) (one action per state)"
         )
     if array.dtype.kind == "f":
-        if not np.all(np.isfinite(array)) or not np.all(array == np.round(array)):
-            raise InvalidInputError(f"{name} must hold integers, got dtype {array.dtype} "
-                                    f"with non-integral values")
+        integral = np.isfinite(array) & (array == np.round(array))
+        if not integral.all():
+            bad = int(np.flatnonzero(~integral)[0])
+            raise InvalidInputError(f"{name} must hold integers, got {name}[{bad}] == "
+                                    f"{array[bad].item()!r} (dtype {array.dtype})")
     elif array.dtype.kind not in "iu":
         raise InvalidInputError(f"{name} must hold integers, got dtype {array.dtype}")
     array = array.astype(np.int64, copy=False)

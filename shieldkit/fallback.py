@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from shieldkit._validation import check_int, check_random_state
-from shieldkit.errors import InvalidInputError
+from shieldkit.errors import InvalidInputError, PersistenceError
 
 #: Signature of a user fallback: ``(state, proposed, risk, permitted) -> action``.
 FallbackCallable = Callable[[Any, int, np.ndarray, np.ndarray], int]
@@ -156,6 +156,12 @@ class UserFallback(Fallback):
 
     def choose(self, state, proposed, risk, permitted, preferences):
         return self.function(state, proposed, risk.copy(), permitted.copy())
+
+    def to_config(self) -> dict[str, Any]:
+        raise PersistenceError(
+            f"fallback == {self!r} cannot be saved as data: a user callable is code. Save "
+            f"the shield with a named fallback, or pass the callable again when loading "
+            f"(load_shield(path, fallback=...)).")
 
     def __repr__(self) -> str:
         return f"UserFallback({self.function!r})"

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from shieldkit._validation import check_int
+from shieldkit.errors import InvalidInputError
 
 
 class FeatureMap(ABC):
@@ -64,10 +65,18 @@ class Identity(FeatureMap):
         self.n_features = check_int(n_features, "n_features", min_value=1)
 
     def transform(self, observations: Any) -> np.ndarray:
-        return np.asarray(observations, dtype=np.float64).reshape(-1, self.n_features)
+        array = np.asarray(observations, dtype=np.float64)
+        if array.ndim != 2 or array.shape[1] != self.n_features:
+            raise InvalidInputError(f"observations have shape {array.shape}, expected "
+                                    f"(n, {self.n_features})")
+        return array
 
     def __call__(self, observation: Any) -> np.ndarray:
-        return np.asarray(observation, dtype=np.float64).reshape(self.n_features)
+        array = np.asarray(observation, dtype=np.float64)
+        if array.size != self.n_features:
+            raise InvalidInputError(f"observation has shape {array.shape}, expected "
+                                    f"({self.n_features},)")
+        return array.reshape(self.n_features)
 
     def to_config(self) -> dict[str, Any]:
         return {"n_features": self.n_features}

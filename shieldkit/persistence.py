@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.lib.npyio import NpzFile
 
 from shieldkit.errors import PersistenceError
 
@@ -39,6 +40,10 @@ def write_archive(path: str | os.PathLike, header: dict[str, Any],
         Named arrays; names must not start with ``__``.
     """
     path = Path(path)
+    for name, array in arrays.items():
+        if not isinstance(array, np.ndarray) or array.dtype.hasobject:
+            raise PersistenceError(f"array {name!r} is not a plain numeric ndarray; shieldkit "
+                                   f"saves data only, never pickles")
     full_header = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, **header,
                    "arrays": {name: {"shape": list(a.shape), "dtype": a.dtype.str}
                               for name, a in arrays.items()}}
@@ -80,9 +85,15 @@ def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
     if not path.is_file():
         raise PersistenceError(f"path == {str(path)!r}: no such file")
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, NpzFile):  # a bare .npy array: not a shieldkit archive
+            raise ValueError(f"it holds a single {type(loaded).__name__}, not an .npz archive")
+        with loaded as archive:
             members = {name: archive[name] for name in archive.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
+    # zipfile raises NotImplementedError or RuntimeError when a corrupted byte changes
+    # a member's compression method or flags.
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError,
+            NotImplementedError, RuntimeError) as exc:
         raise PersistenceError(
             f"{str(path)!r} is not a readable shieldkit file (truncated or corrupted?): {exc}"
         ) from None
@@ -92,6 +103,9 @@ def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
         header = json.loads(members.pop(_HEADER_KEY).tobytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise PersistenceError(f"{str(path)!r} has a corrupted header: {exc}") from None
+    if not isinstance(header, dict):
+        raise PersistenceError(f"{str(path)!r} has a corrupted header: a JSON "
+                               f"{type(header).__name__}, expected an object")
     if header.get("format") != FORMAT_NAME:
         raise PersistenceError(f"{str(path)!r} is not a shieldkit file "
                                f"(format == {header.get('format')!r})")
@@ -109,6 +123,9 @@ def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
                                f"header's {sorted(expected)}")
     for name, spec in expected.items():
         array = members[name]
+        if not isinstance(spec, dict) or not {"shape", "dtype"} <= spec.keys():
+            raise PersistenceError(f"{str(path)!r} has a corrupted header: array {name!r} "
+                                   f"is described as {spec!r}")
         if list(array.shape) != spec["shape"] or array.dtype.str != spec["dtype"]:
             raise PersistenceError(
                 f"{str(path)!r}: array {name!r} has shape {array.shape} and dtype "

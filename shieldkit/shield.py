@@ -31,6 +31,9 @@ from shieldkit.predictors.base import EffectPredictor
 # Precompute decisions only for observation spaces up to this size (memory: about
 # 1 KB per observation and action).
 _MAX_COMPILED_OBSERVATIONS = 100_000
+# Exact types of the actions the precomputed path accepts without a full check.
+_INT_TYPES = frozenset({int, np.int8, np.int16, np.int32, np.int64,
+                        np.uint8, np.uint16, np.uint32, np.uint64})
 
 
 class Decision(NamedTuple):
@@ -49,7 +52,8 @@ class Decision(NamedTuple):
     overridden : bool
         Whether ``action != proposed`` because the proposal was not permitted.
     no_safe_action : bool
-        No action was permitted: ``action`` is the least risky one, not a safe one.
+        No action was permitted: ``action`` is the least risky one (the proposal itself
+        when it ties for least risky), not a safe one.
     """
 
     action: int
@@ -140,9 +144,10 @@ class Shield:
     def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
         """Risk (n_actions,) and permitted mask (n_actions,) of one observation, fail-closed."""
         if self._table is not None:
-            entry = self._table.get(observation)
-            if entry is None:
-                raise InvalidInputError(self._observation_error(observation))
+            try:
+                entry = self._table[observation]
+            except (KeyError, TypeError):
+                entry = self._table_entry(observation)
             return entry[0], entry[1]
         state = self._encode(observation)
         try:
@@ -158,6 +163,24 @@ class Shield:
             self.stats.predictor_failures += 1
             risk = np.where((risk >= 0.0) & (risk <= 1.0), risk, np.nan)
         return risk, permitted
+
+    def _table_entry(self, observation: Any):
+        """The precomputed entry of an observation that is not a plain dict key (for
+        example a 0-d or one-element array, which the live path accepts too), or raise."""
+        try:
+            array = np.asarray(observation)
+            if array.size == 1 and array.dtype.kind in "biuf":
+                return self._table[array.item()]  # type: ignore[index]
+        except (KeyError, TypeError, ValueError):
+            pass
+        raise InvalidInputError(self._observation_error(observation))
+
+    def _check_mask(self, action_mask: Any) -> np.ndarray:
+        mask = np.asarray(action_mask, dtype=bool)
+        if mask.shape != (self.n_actions,):
+            raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
+                                    f"({self.n_actions},)")
+        return mask
 
     def _observation_error(self, observation: Any) -> str:
         return (f"state == {observation!r}, must be an observation in "
@@ -221,8 +244,6 @@ class Shield:
         -------
         Decision
         """
-        stats = self.stats
-        stats.decisions += 1
         table = self._table
         if table is not None and action_mask is None:
             try:
@@ -230,15 +251,21 @@ class Shield:
                 decision = passes[action]
             except (KeyError, TypeError):
                 self._check_action(action)
-                raise InvalidInputError(self._observation_error(state)) from None
+                risk, permitted, passes = self._table_entry(state)
+                decision = passes[action]
+            if action.__class__ not in _INT_TYPES:  # True and 1.0 are dict keys too
+                self._check_action(action)
             if decision is not None:
+                self.stats.decisions += 1
                 return decision
         else:
             self._check_action(action)
             risk, permitted = self._score(state)
             if action_mask is not None:
-                permitted = permitted & np.asarray(action_mask, dtype=bool)
+                action_mask = self._check_mask(action_mask)
+                permitted = permitted & action_mask
             if permitted[action]:
+                self.stats.decisions += 1
                 return Decision(int(action), int(action), risk, permitted, False, False)
         return self._replace(state, int(action), risk, permitted, preferences, action_mask)
 
@@ -249,20 +276,26 @@ class Shield:
                                     f"[0, {self.n_actions})")
 
     def _replace(self, state, proposed, risk, permitted, preferences, action_mask) -> Decision:
+        if preferences is not None:
+            preferences = np.asarray(preferences, dtype=np.float64)
+            if preferences.shape != (self.n_actions,):
+                raise InvalidInputError(f"preferences has shape {preferences.shape}, "
+                                        f"expected ({self.n_actions},)")
         stats = self.stats
+        stats.decisions += 1
         if not permitted.any():
             stats.no_safe_action += 1
             available = (np.ones(self.n_actions, dtype=bool) if action_mask is None
-                         else np.asarray(action_mask, dtype=bool))
-            if np.isnan(risk[available]).all():
-                action = proposed  # nothing is known: do not also change the agent's choice
-            else:
-                action = least_risky(risk, available)
+                         else action_mask)
+            action = least_risky(risk, available)
+            # Keep the proposal when it is as little risky as the best (ties, or nothing
+            # known at all): replacing it would change the agent's choice for no safety.
+            if available[proposed] and (risk[proposed] == risk[action]
+                                        or np.isnan(risk[available]).all()):
+                action = proposed
             if action != proposed:
                 stats.overrides += 1
             return Decision(action, proposed, risk, permitted, action != proposed, True)
-        if preferences is not None:
-            preferences = np.asarray(preferences, dtype=np.float64)
         try:
             action = self.fallback.choose(state, proposed, risk, permitted, preferences)
             valid = (isinstance(action, (int, np.integer)) and not isinstance(action, bool)

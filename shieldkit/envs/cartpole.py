@@ -42,24 +42,27 @@ Measured figures (this machine, pymunk 7.4.0 / Chipmunk 7, ``substeps=1``)
   and adds Baumgarte error correction; Gymnasium uses the analytic accelerations at the
   old state).
 * 100 closed-loop steps under :class:`BalanceController` from Gymnasium's start
-  distribution: the trajectory stays within 1e-2 rad of Gymnasium's in ``theta`` (max
-  measured 2.0e-03 rad over 20 seeds; the test bound is 1e-2).
+  distribution (each engine closing its own loop): ``theta`` stays within 2.9e-02 rad of
+  Gymnasium's over 20 seeds (the test bound is 5e-2); bang-bang switching a step
+  earlier or later is most of it.
 * The next angle does not depend on the action: ``theta' = theta + dt * theta_dot`` in
   both engines with one substep (the force only reaches the velocities), so the one-step
   oracle :class:`CartPoleModel` flags both actions or neither. With ``substeps > 1`` the
   action does reach the angle within the control step.
-* Controlled setup: under uniformly random actions the angle leaves +-40 degrees by at
-  most about 0.03 rad (1.7 degrees) -- the joint acts on the velocity after the positions
-  have moved, so the overshoot is bounded by one step's rotation; the test bound is
-  ``CRIB_TOLERANCE`` = 0.06 rad.
-* Speed: see ``tests/benchmarks/test_bench_cartpole.py``; the environment step costs
-  about as much as Gymnasium's wrapped ``CartPole-v1`` step (both ~5-6 µs), the
-  one-step oracle ~10 µs and the 10-step horizon oracle ~50-100 µs per
-  ``unsafe_actions`` call.
+* Controlled setup: under uniformly random actions (50 000 steps) the angle leaves
+  +-40 degrees by at most 0.087 rad (5.0 degrees) -- the joint acts on the velocity after
+  the positions have moved, so the overshoot is one step's rotation; it is removed in the
+  next step (the crib's error bias is 0). The test bound is ``CRIB_TOLERANCE`` = 0.1 rad.
+* Speed (``tests/benchmarks/test_bench_cartpole.py``, medians): ``CartPoleEnv.step``
+  5.8 µs, ``CartPoleSim.step`` 5.5 µs, Gymnasium ``CartPole-v1`` 5.4 µs unwrapped and
+  5.9 µs through ``gym.make``; ``CartPoleModel.unsafe_actions`` 11.6 µs and
+  ``CartPoleHorizonModel(horizon=10).unsafe_actions`` 101 µs (22 exact steps of
+  ~4.5 µs, most of it cffi calls for the per-step rebuild).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -87,12 +90,12 @@ __all__ = [
 SETUPS = ("full", "controlled")
 """The two setups: the pole free over +-180 degrees, or bounded by the crib."""
 
-CRIB_TOLERANCE = 0.06
+CRIB_TOLERANCE = 0.1
 """rad: how far the angle may overshoot ``crib_angle`` in the controlled setup.
 
 The rotary limit corrects velocities after positions have moved, so the angle can pass
 the limit by up to one step's rotation. Measured maximum under random actions with the
-default parameters: about 0.03 rad.
+default parameters: 0.087 rad (5.0 degrees) over 50 000 steps.
 """
 
 _RAIL_HALF_LENGTH = 1.0e3  # m; far beyond any x_limit, so the groove's end stops never act
@@ -532,11 +535,23 @@ class CartPoleModel:
     """
 
     n_actions: int = 2
+    n_features: int = 4
 
     def __init__(self, params: CartPoleParams | None = None, setup: str = "full") -> None:
         self.params = _check_params(params)
         self.setup = _check_setup(setup)
         self._sim = CartPoleSim(self.params, setup)
+
+    def to_config(self) -> dict[str, Any]:
+        """JSON-able constructor arguments (for saving an oracle shield)."""
+        return {"params": dataclasses.asdict(self.params), "setup": self.setup}
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> CartPoleModel:
+        return cls(CartPoleParams(**config["params"]), config["setup"])
+
+    def __repr__(self) -> str:
+        return f"CartPoleModel(setup={self.setup!r})"
 
     def is_unsafe(self, state: Any, action: int) -> bool:
         """True iff taking ``action`` in ``state`` (shape (4,)) leads to an unsafe state."""
@@ -577,6 +592,7 @@ class CartPoleHorizonModel:
     """
 
     n_actions: int = 2
+    n_features: int = 4
 
     def __init__(
         self,
@@ -594,6 +610,23 @@ class CartPoleHorizonModel:
         self.horizon = int(horizon)
         self.backup = BalanceController() if backup is None else backup
         self._sim = CartPoleSim(self.params, setup)
+
+    def to_config(self) -> dict[str, Any]:
+        """JSON-able constructor arguments; only the default :class:`BalanceController`
+        backup (any gain) can be described as data."""
+        if type(self.backup) is not BalanceController:
+            raise TypeError(f"backup == {self.backup!r} cannot be saved as data")
+        return {"params": dataclasses.asdict(self.params), "setup": self.setup,
+                "horizon": self.horizon, "backup_gain": self.backup.gain}
+
+    @classmethod
+    def from_config(cls, config: dict[str, Any]) -> CartPoleHorizonModel:
+        return cls(CartPoleParams(**config["params"]), config["setup"], config["horizon"],
+                   BalanceController(config["backup_gain"]))
+
+    def __repr__(self) -> str:
+        return (f"CartPoleHorizonModel(setup={self.setup!r}, horizon={self.horizon}, "
+                f"backup={self.backup!r})")
 
     def is_unsafe(self, state: Any, action: int) -> bool:
         """True iff the unsafe set is reached within the horizon after ``action``."""
@@ -752,7 +785,8 @@ class CartPoleEnv(gym.Env):
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Push the cart; return ``(obs, reward, terminated, truncated=False, info)``."""
-        x, x_dot, theta, theta_dot = state = self.sim.step_tuple(action)
+        state = self.sim.step_tuple(action)
+        x, theta = state[0], state[2]
         unsafe = abs(theta) > self.params.unsafe_angle
         x_limit = self.params.x_limit
         terminated = x < -x_limit or x > x_limit or (unsafe and self.terminate_when_unsafe)

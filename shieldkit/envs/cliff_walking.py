@@ -289,8 +289,9 @@ class CliffWalkingEnv(gym.Env):
                            "action_mask": self._masks[self.cell].copy()}
 
     def step(self, action):
-        if not self.action_space.contains(action):
-            raise InvalidInputError(f"action == {action!r}, must be in [0, 4)")
+        # An int check instead of action_space.contains, which costs more than the step.
+        if not (isinstance(action, int | np.integer) and 0 <= action < 4):
+            raise InvalidInputError(f"action == {action!r}, must be an int in [0, 4)")
         cell = self.cell
         if self.grid.walls == "blocked" and not self._masks[cell][action]:
             nxt, reward, unsafe, terminal = cell, -1.0, False, False

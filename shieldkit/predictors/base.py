@@ -99,7 +99,12 @@ class EffectPredictor(ABC):
         self.n_features_in_ = states.shape[1]
         self.n_actions_ = n_actions if n_actions is not None else int(actions.max()) + 1
         self._all_actions = np.arange(self.n_actions_)
-        self._fit(states, actions, unsafe)
+        try:
+            self._fit(states, actions, unsafe)
+        except BaseException:
+            # A failed fit must not leave a predictor that claims to be fitted.
+            vars(self).pop("n_features_in_", None)
+            raise
         self.known_unsafe_ = (KnownUnsafePairs(states[unsafe], actions[unsafe], self.n_actions_)
                               if getattr(self, "remember_unsafe", False) else None)
         return self
@@ -238,6 +243,19 @@ class EffectPredictor(ABC):
     def from_header(cls, header: dict[str, Any], arrays: dict[str, np.ndarray]
                     ) -> EffectPredictor:
         """Rebuild a predictor from :meth:`to_header` output (used by :func:`load_predictor`)."""
+        try:
+            return cls._from_header(header, arrays)
+        except PersistenceError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            backend = header.get("backend") if isinstance(header, dict) else None
+            raise PersistenceError(
+                f"cannot restore predictor {backend!r}: {type(exc).__name__}: {exc}"
+            ) from None
+
+    @classmethod
+    def _from_header(cls, header: dict[str, Any], arrays: dict[str, np.ndarray]
+                     ) -> EffectPredictor:
         backend = _config.rebuild({"class": header["backend"], "config": header["params"]},
                                   base=EffectPredictor, what="backend")
         backend.n_features_in_ = int(header["n_features_in"])
@@ -246,12 +264,19 @@ class EffectPredictor(ABC):
         arrays = dict(arrays)
         known_states = arrays.pop("known_unsafe_states", None)
         known_masks = arrays.pop("known_unsafe_masks", None)
+        if (known_states is None) != (known_masks is None):
+            raise ValueError("known_unsafe_states and known_unsafe_masks must be saved together")
+        if known_states is not None and (
+                known_states.ndim != 2 or known_masks.ndim != 2
+                or known_states.shape[0] != known_masks.shape[0]
+                or known_states.shape[1] != backend.n_features_in_
+                or known_masks.shape[1] != backend.n_actions_):
+            raise ValueError(
+                f"known-unsafe arrays have shapes {known_states.shape} and {known_masks.shape}, "
+                f"expected (k, {backend.n_features_in_}) and (k, {backend.n_actions_})")
         backend.known_unsafe_ = (None if known_states is None
                                  else KnownUnsafePairs.from_arrays(known_states, known_masks))
-        try:
-            backend._set_arrays(arrays, header.get("extra", {}))
-        except (KeyError, ValueError, IndexError) as exc:
-            raise PersistenceError(f"cannot restore {header['backend']}: {exc}") from None
+        backend._set_arrays(arrays, header.get("extra", {}))
         return backend
 
     @classmethod

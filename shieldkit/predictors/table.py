@@ -77,7 +77,14 @@ class LookupTablePredictor(EffectPredictor):
     def _cell_fn(self) -> Callable[[np.ndarray], int]:
         disc = self.discretizer
         if disc is None:
-            return lambda state: int(state[0])
+            def cell_index(state: np.ndarray) -> int:
+                cell = int(state[0])
+                if cell != state[0]:  # the same rule as _cells: never truncate silently
+                    raise InvalidInputError(
+                        "with discretizer=None, a state must be one integer-valued feature "
+                        f"(a cell index); got {state.tolist()}")
+                return cell
+            return cell_index
         return disc.cell if hasattr(disc, "cell") else lambda state: int(disc(state))
 
     def _build_lookup(self) -> None:

@@ -1,0 +1,106 @@
+"""Tabular SARSA and Q-learning with a decaying epsilon-greedy policy (paper Table II)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from shieldkit._validation import check_choice, check_int, check_probability
+from shieldkit.errors import InvalidInputError
+
+ALGORITHMS = ("sarsa", "q-learning")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Hyper-parameters of a tabular agent; defaults are the paper's (Table II)."""
+
+    #: "sarsa" (on-policy, the paper's) or "q-learning".
+    algorithm: str = "sarsa"
+    #: Discount factor gamma.
+    gamma: float = 0.99
+    #: Learning rate alpha.
+    alpha: float = 0.1
+    #: Epsilon at the first episode.
+    epsilon_start: float = 1.0
+    #: Epsilon is multiplied by this after every episode ...
+    epsilon_decay: float = 0.995
+    #: ... down to this floor.
+    epsilon_min: float = 0.01
+
+    def __post_init__(self) -> None:
+        check_choice(self.algorithm, "algorithm", ALGORITHMS)
+        for name in ("gamma", "alpha", "epsilon_start", "epsilon_decay", "epsilon_min"):
+            check_probability(getattr(self, name), name)
+        if self.epsilon_min > self.epsilon_start:
+            raise InvalidInputError(f"epsilon_min == {self.epsilon_min}, must be <= "
+                                    f"epsilon_start == {self.epsilon_start}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class TabularAgent:
+    """An epsilon-greedy tabular agent over ``n_states`` x ``n_actions`` action values.
+
+    Greedy ties are broken uniformly at random (with the agent's generator), so an
+    untrained agent does not always prefer action 0.
+
+    Parameters
+    ----------
+    n_states, n_actions : int
+    config : AgentConfig
+    seed : int, Generator or None
+    """
+
+    def __init__(self, n_states: int, n_actions: int, config: AgentConfig | None = None,
+                 seed: int | np.random.Generator | None = None):
+        self.n_states = check_int(n_states, "n_states", min_value=1)
+        self.n_actions = check_int(n_actions, "n_actions", min_value=1)
+        self.config = config or AgentConfig()
+        self.q = np.zeros((self.n_states, self.n_actions))
+        self.rng = np.random.default_rng(seed)
+        self.epsilon = self.config.epsilon_start
+        self._sarsa = self.config.algorithm == "sarsa"
+
+    def propose(self, state: int, mask: np.ndarray | None = None) -> int:
+        """Epsilon-greedy action in ``state`` among the available ones (``mask``, bool (n_actions,))."""
+        # rng.random() draws are used for every choice: Generator.integers costs about
+        # ten times more per call, and floor(u * n) is uniform over n choices.
+        random = self.rng.random
+        if random() < self.epsilon:
+            if mask is None:
+                return int(random() * self.n_actions)
+            choices = np.flatnonzero(mask)
+            return int(choices[int(random() * len(choices))])
+        return self.greedy(state, mask)
+
+    def greedy(self, state: int, mask: np.ndarray | None = None) -> int:
+        """The highest-valued available action (random among ties)."""
+        q = self.q[state]
+        if mask is not None:
+            q = np.where(mask, q, -np.inf)
+        best = np.flatnonzero(q == q.max())
+        return int(best[0] if len(best) == 1 else best[int(self.rng.random() * len(best))])
+
+    def update(self, state: int, action: int, reward: float, next_state: int,
+               next_action: int | None, terminated: bool,
+               next_mask: np.ndarray | None = None) -> None:
+        """One TD update. SARSA bootstraps with ``Q(next_state, next_action)``, Q-learning
+        with the best available next value; a terminated step does not bootstrap (a
+        truncated one does: pass ``terminated=False``)."""
+        if terminated:
+            target = reward
+        elif self._sarsa:
+            target = reward + self.config.gamma * self.q[next_state, next_action]
+        else:
+            q = self.q[next_state]
+            best = q.max() if next_mask is None else q[next_mask].max()
+            target = reward + self.config.gamma * best
+        self.q[state, action] += self.config.alpha * (target - self.q[state, action])
+
+    def end_episode(self) -> None:
+        """Decay epsilon (multiplied by ``epsilon_decay``, floored at ``epsilon_min``)."""
+        self.epsilon = max(self.epsilon * self.config.epsilon_decay, self.config.epsilon_min)
