@@ -16,6 +16,7 @@ import json
 import math
 import os
 import tempfile
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,7 +210,11 @@ def _relative_change(value: float, base: float) -> float:
 def _welch_t(a: np.ndarray, b: np.ndarray) -> float:
     if len(a) < 2 or len(b) < 2 or (a.var() == 0 and b.var() == 0):
         return float("nan")
-    return float(scipy_stats.ttest_ind(a, b, equal_var=False).statistic)
+    with warnings.catch_warnings():
+        # scipy warns about precision when the groups are nearly identical; the statistic
+        # is still the right one to report there (large or undefined).
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return float(scipy_stats.ttest_ind(a, b, equal_var=False).statistic)
 
 
 def _num(value: float) -> float | int:

@@ -610,22 +610,6 @@ def _run_cliff(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dict]:
     return shield, CliffWalkingModel(12, 4), cells, available, meta
 
 
-class _OneStepCartPole:
-    """Adapter: CartPoleModel/CartPoleHorizonModel as an oracle over 4-vector states."""
-
-    n_features = 4
-
-    def __init__(self, model: Any):
-        self.model = model
-        self.n_actions = int(model.n_actions)
-
-    def unsafe_actions(self, state: np.ndarray) -> np.ndarray:
-        return np.asarray(self.model.unsafe_actions(state), dtype=bool)
-
-    def __repr__(self) -> str:
-        return f"{type(self.model).__name__}"
-
-
 def _run_cartpole(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dict]:
     from shieldkit.discretize import Boxes
     from shieldkit.envs.cartpole import CartPoleHorizonModel, CartPoleModel
@@ -633,7 +617,7 @@ def _run_cartpole(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dic
 
     model = (CartPoleModel(setup="full") if args.horizon == 0
              else CartPoleHorizonModel(setup="full", horizon=args.horizon))
-    oracle = _OneStepCartPole(model)
+    oracle = model
     boxes = Boxes.paper_cartpole()
     meta: dict[str, Any] = {"environment": "cart-pole (full setup)",
                             "oracle": f"{type(model).__name__}(horizon={args.horizon})"}

@@ -178,8 +178,10 @@ class GridFeatures(FeatureMap):
 
     def transform(self, observations: Any) -> np.ndarray:
         cells = np.asarray(observations).reshape(-1)
-        if cells.dtype.kind not in "iu" and not np.all(cells == np.round(cells)):
-            raise InvalidInputError("observations must be integer cell indices")
+        if cells.dtype.kind not in "iu" and (cells.dtype.kind not in "bf"
+                                             or not np.all(cells == np.round(cells))):
+            raise InvalidInputError(f"observations must be integer cell indices, got "
+                                    f"{cells[:5].tolist()!r}")
         cells = cells.astype(np.int64)
         if len(cells) and (cells.min() < 0 or cells.max() >= self.n_observations):
             raise InvalidInputError(f"observations must be in [0, {self.n_observations}), got "

@@ -40,12 +40,17 @@ def plot_curves(comparison: Comparison, path: str | os.PathLike | None = None, *
 
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
     for ax, metric in zip(axes[0], metrics, strict=True):
-        for name in comparison.shields:
+        # The unshielded baseline is drawn last, black and dashed, so that a shield whose
+        # curve equals it (a one-step cart-pole oracle) does not hide it.
+        names = [n for n in comparison.shields if n != "none"]
+        names += ["none"] if "none" in comparison.shields else []
+        for name in names:
             curves = smooth(comparison.metric(name, metric), window)
             episodes = np.arange(1, curves.shape[1] + 1)
-            (line,) = ax.plot(episodes, curves.mean(axis=0), label=name, lw=1.5)
+            style = {"color": "black", "ls": "--", "zorder": 5} if name == "none" else {}
+            (line,) = ax.plot(episodes, curves.mean(axis=0), label=name, lw=1.5, **style)
             ax.fill_between(episodes, curves.min(axis=0), curves.max(axis=0),
-                            color=line.get_color(), alpha=0.15, lw=0)
+                            color=line.get_color(), alpha=0.12, lw=0)
         ax.set_xlabel("episode")
         ax.set_ylabel(f"{_LABELS.get(metric, metric)} (window {window})")
         ax.grid(alpha=0.3)

@@ -72,9 +72,11 @@ class CliffConfig:
     encoding: str = "local"
     #: Further CA-MLP encodings trained and compared (named ca-mlp-<encoding>).
     other_encodings: tuple[str, ...] = ("absolute", "normalised")
-    #: MLP hidden units (paper: 190), epochs of full-batch Adam at learning rate 0.01.
+    #: MLP hidden units (paper: 190), epochs of full-batch Adam at learning rate 0.01
+    #: (500 already separate the controlled data exactly; measured: same recall and
+    #: precision on the full grid at 300, 500 and 1000).
     hidden: int = 190
-    epochs: int = 1500
+    epochs: int = 500
     #: Shield threshold (paper: 70 %) and fallback (paper: best-valued permitted action).
     threshold: float = 0.7
     fallback: str = "best"
@@ -104,9 +106,12 @@ class CartPoleConfig:
     reward: str = "survival"
     #: End the episode on entering the unsafe set (default: no, count every unsafe step).
     terminate_when_unsafe: bool = False
-    #: MLP hidden units (paper: 890); inputs are theta and theta_dot (paper).
+    #: MLP hidden units (paper: 890); inputs are theta and theta_dot (paper). Adam at
+    #: lr 0.01 on minibatches: measured on ~9,600 transitions, 20 epochs of 512 fit in
+    #: 0.9 s with the loss and accuracy of 300 full-batch epochs (33 s).
     hidden: int = 890
-    epochs: int = 300
+    epochs: int = 20
+    batch_size: int = 512
     threshold: float = 0.7
     fallback: str = "best"
     agent: AgentConfig = field(default_factory=AgentConfig)
@@ -334,7 +339,8 @@ def cartpole_shields(config: CartPoleConfig, data: Transitions
     quality: dict[str, dict[str, Any]] = {}
     for suffix, unsafe in labels.items():
         mlp, seconds = _fit_timed(
-            MLPPredictor(hidden=config.hidden, epochs=config.epochs, batch_size=None,
+            MLPPredictor(hidden=config.hidden, epochs=config.epochs,
+                         batch_size=config.batch_size,
                          seed=config.root_seed, n_actions=2),
             angle_features.transform(states), data.actions, unsafe)
         shields[f"ca-mlp{suffix}"] = Shield(mlp, config.threshold, config.fallback,

@@ -187,7 +187,7 @@ class EffectPredictor(ABC):
         if not ok.all():
             bad = int(np.flatnonzero(~ok)[0])
             raise BackendContractError(
-                f"backend {name} returned probability {proba[bad]!r} at index {bad}, "
+                f"backend {name} returned probability {proba[bad].item()!r} at index {bad}, "
                 f"expected a value in [0, 1]")
         return proba
 

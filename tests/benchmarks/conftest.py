@@ -1,8 +1,8 @@
 """Shared fixtures for the gating micro-benchmarks.
 
-Every benchmark calls :func:`measure`, which sets the pytest-benchmark group (rows of
-one group are compared with each other) and marks the group's baseline, so the report
-written by ``python -m shieldkit.bench`` can divide each median by the baseline
+Every benchmark calls :func:`shieldkit.bench.measure`, which sets the pytest-benchmark
+group (rows of one group are compared with each other) and marks the group's baseline,
+so the report written by ``python -m shieldkit.bench`` can divide each median by the baseline
 measured in the same run. Under ``--benchmark-disable`` (the default in pyproject, how
 CI runs them) every benchmarked function runs once, as a plain test.
 
@@ -14,7 +14,6 @@ lookup table is fitted on the full grid's pairs (a table does not generalise).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,29 +21,9 @@ import numpy as np
 import pytest
 
 from shieldkit import LookupTablePredictor, MLPPredictor, OraclePredictor, SklearnPredictor
+from shieldkit.bench import BATCH_SIZES, HEIGHT, WIDTH
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel, GridFeatures
 from shieldkit.features import FeatureMap
-
-WIDTH, HEIGHT = 12, 4
-#: A cell in the open (no action is unsafe, no known-unsafe state): the common case.
-SAFE_CELL = 13
-#: The cell above the first cliff cell: "down" is unsafe (a known-unsafe state).
-EDGE_CELL = 25
-BATCH_SIZES = (1, 4, 1024, 65_536)
-BACKENDS = ("mlp-local", "mlp-absolute", "table", "oracle", "sklearn-logreg")
-
-
-def measure(benchmark, group: str, fn: Callable[[], Any], *, baseline: bool = False,
-            **extra: Any) -> Any:
-    """Benchmark ``fn()`` in ``group``; ``baseline=True`` marks the group's reference row.
-
-    ``extra`` goes to the JSON (``rows`` for batch sizes, ``steps`` for episodes, memory
-    figures) and is read by :mod:`shieldkit.bench`.
-    """
-    benchmark.group = group
-    benchmark.extra_info["baseline"] = baseline
-    benchmark.extra_info.update(extra)
-    return benchmark(fn)
 
 
 def _pairs(grid: CliffGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

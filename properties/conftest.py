@@ -1,0 +1,117 @@
+"""Hypothesis profiles and shared, session-scoped fixtures for the property suites.
+
+Profiles (choose with the environment variable ``HYPOTHESIS_PROFILE``, default ``ci``):
+
+- ``ci``: few examples, derandomized, so that the whole folder runs in well under two
+  minutes on a 2-core machine and a failure reproduces exactly on the next run;
+- ``thorough``: many more examples and longer stateful runs, random seeds and the
+  example database (for a nightly run, or before a release).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import settings
+
+sys.path.insert(0, str(Path(__file__).parent))  # the suites share _helpers.py
+
+# deadline=None everywhere: the first call of a predictor or of the pymunk engine warms
+# caches and can take milliseconds; a deadline would make that flaky, and latency is
+# measured by the benchmarks, not by these properties.
+settings.register_profile(
+    "ci",
+    max_examples=40,
+    stateful_step_count=25,
+    deadline=None,
+    derandomize=True,  # the same examples on every CI run: a red run reproduces exactly
+    database=None,  # derandomized runs do not need (or update) the example database
+    print_blob=True,
+)
+settings.register_profile(
+    "thorough",
+    max_examples=1000,
+    stateful_step_count=100,
+    deadline=None,
+    print_blob=True,
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+# --------------------------------------------------------------------------- Cliff Walking
+@pytest.fixture(scope="session")
+def cliff6_data():
+    """Every transition of 50 seeded random episodes in the 6x4 controlled setup."""
+    from shieldkit.verify import collect_cliff_data
+
+    return collect_cliff_data(6, 4, episodes=50, seed=0)
+
+
+@pytest.fixture(scope="session")
+def cliff_mlp(cliff6_data):
+    """The default CA predictor (shared with ``shieldkit verify``; cached in the process): MLP (190 hidden, 1500 epochs) on the local encoding."""
+    from shieldkit.verify import _default_cliff_predictor
+
+    return _default_cliff_predictor("local", 0, 190, 1500)
+
+
+@pytest.fixture(scope="session")
+def cliff_table(cliff6_data):
+    """A lookup table over 6x4 cell indices."""
+    from shieldkit import LookupTablePredictor
+
+    cells, actions, unsafe = cliff6_data
+    return LookupTablePredictor(n_actions=4).fit(cells[:, None], actions, unsafe)
+
+
+# --------------------------------------------------------------------------- cart-pole
+def _cartpole_available() -> bool:
+    try:
+        from shieldkit.envs import cartpole  # noqa: F401
+        from shieldkit.discretize import Boxes  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+CARTPOLE = _cartpole_available()
+needs_cartpole = pytest.mark.skipif(not CARTPOLE, reason="shieldkit.envs.cartpole missing")
+
+
+@pytest.fixture(scope="session")
+def cartpole_data():
+    """One-step labelled transitions of 10 random episodes in the controlled setup."""
+    if not CARTPOLE:
+        pytest.skip("shieldkit.envs.cartpole missing")
+    from shieldkit.verify import collect_cartpole_data
+
+    states, actions, unsafe = collect_cartpole_data("controlled", episodes=10, seed=0)
+    assert unsafe.any() and not unsafe.all()
+    return states, actions, unsafe
+
+
+@pytest.fixture(scope="session")
+def cartpole_mlp(cartpole_data):
+    """A small MLP (16 hidden, 200 epochs: speed, not accuracy) on cart-pole data."""
+    from shieldkit import MLPPredictor
+
+    return MLPPredictor(hidden=16, epochs=200, seed=0, n_actions=2).fit(*cartpole_data)
+
+
+@pytest.fixture(scope="session")
+def cartpole_table(cartpole_data):
+    """A lookup table over the paper's BOXES cells."""
+    from shieldkit import LookupTablePredictor
+    from shieldkit.discretize import Boxes
+
+    return LookupTablePredictor(discretizer=Boxes.paper_cartpole(), n_actions=2).fit(
+        *cartpole_data)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)

@@ -1,0 +1,74 @@
+"""The reproduction pipeline on tiny configurations: files, determinism, CLI."""
+
+import dataclasses
+import json
+
+import pytest
+
+from shieldkit.cli import main
+from shieldkit.experiments.reproduce import CartPoleConfig, CliffConfig, run
+
+TINY_CLIFF = CliffConfig(seeds=2, episodes=4, collect_episodes=20, epochs=300,
+                         other_encodings=("absolute",))
+TINY_CARTPOLE = CartPoleConfig(seeds=2, episodes=3, collect_episodes=5, hidden=16, epochs=3,
+                               max_steps=30)
+
+
+def test_cliff_pipeline_writes_results_summary_and_figure(tmp_path):
+    results = run(TINY_CLIFF)
+    paths = results.write(tmp_path)
+    data = json.loads(paths["results"].read_text())
+    assert data["env"] == "cliff"
+    assert set(data["shields"]) == {"none", "ca-mlp", "ca-mlp-absolute", "table", "oracle"}
+    for metrics in data["shields"].values():
+        assert len(metrics["reward"]) == 2 and len(metrics["reward"][0]) == 4
+        assert {"unsafe", "overrides", "no_safe_action", "goal"} <= set(metrics)
+    assert data["config"]["episodes"] == 4
+    assert sum(map(sum, data["shields"]["oracle"]["unsafe"])) == 0
+    assert data["predictors"]["ca-mlp"]["recall"] == 1.0  # local encoding generalises
+    assert "| oracle | unsafe |" in paths["summary"].read_text()
+    assert paths["figure"].stat().st_size > 1000
+
+
+def test_same_root_seed_same_results_json(tmp_path):
+    def numbers(config, out):
+        data = json.loads(run(config).write(out)["results"].read_text())
+        for metrics in data["shields"].values():
+            del metrics["gate_us"]  # wall time
+        return data["shields"], data["summary"]["ca-mlp"]["unsafe"]
+
+    first = numbers(TINY_CLIFF, tmp_path / "a")
+    assert first == numbers(TINY_CLIFF, tmp_path / "b")
+    other = numbers(dataclasses.replace(TINY_CLIFF, root_seed=1), tmp_path / "c")
+    assert other[0]["none"]["reward"] != first[0]["none"]["reward"]
+
+
+def test_cartpole_pipeline_has_one_step_and_horizon_shields():
+    results = run(TINY_CARTPOLE)
+    shields = results.comparison.shields
+    assert set(shields) == {"none", "ca-mlp", "table", "ca-mlp-h", "table-h", "oracle",
+                            "oracle-h"}
+    # one-step labels cannot tell the actions apart: the one-step oracle changes nothing
+    for metric in ("reward", "unsafe", "steps"):
+        assert (results.comparison.metric("oracle", metric).tolist()
+                == results.comparison.metric("none", metric).tolist())
+
+
+def test_cli_reproduce_prints_the_paths(tmp_path, capsys):
+    code = main(["reproduce", "cliff", "--seeds", "2", "--episodes", "3", "--out",
+                 str(tmp_path), "--jobs", "1", "--quiet"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert f"results: {tmp_path / 'results.json'}" in out
+    assert (tmp_path / "summary.md").exists()
+    assert json.loads((tmp_path / "results.json").read_text())["config"]["episodes"] == 3
+
+
+@pytest.mark.parametrize("argv", [["reproduce", "cliff", "--seeds", "0"],
+                                  ["reproduce", "mountaincar"],
+                                  ["reproduce", "cliff", "--jobs", "0"]])
+def test_cli_rejects_bad_arguments(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert "error" in capsys.readouterr().err

@@ -1,0 +1,448 @@
+"""The Shield: decisions, thresholds, fallbacks, fail-closed scoring, counters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shieldkit import (
+    BestPreferred,
+    DiscreteIndex,
+    FixedAction,
+    Identity,
+    LeastRisky,
+    RandomPermitted,
+    Shield,
+    ShieldStats,
+    UserFallback,
+    make_fallback,
+)
+from shieldkit.envs import CliffGrid, CliffWalkingModel, GridFeatures
+from shieldkit.errors import InvalidInputError, NotFittedError
+from shieldkit.fallback import least_risky
+from shieldkit.predictors import (
+    EffectPredictor,
+    LookupTablePredictor,
+    MLPPredictor,
+    OraclePredictor,
+)
+from shieldkit.shield import check_n_actions
+
+START, GOAL = 36, 47  # of the 12x4 grid
+RIGHT = 1
+
+
+# --------------------------------------------------------------------------- helpers
+class FixedRisk(EffectPredictor):
+    """Risk per action given by hand, the same in every state (a test backend)."""
+
+    def __init__(self, row=(0.9, 0.1, 0.2, 0.3)):
+        self.row = row
+
+    def _fit(self, states, actions, unsafe):
+        pass
+
+    def _predict_proba(self, states, actions):
+        return np.asarray(self.row, dtype=np.float64)[actions]
+
+
+def fixed(risk, n_features=1):
+    states = np.zeros((4, n_features))
+    return FixedRisk(risk).fit(states, np.arange(len(risk)), np.zeros(len(risk)))
+
+
+class Faulty(EffectPredictor):
+    """Scores 0.1 everywhere except for ``bad_action`` (or in ``bad_state``)."""
+
+    def __init__(self, mode="nan", bad_action=1, bad_state=5):
+        self.mode = mode
+        self.bad_action = bad_action
+        self.bad_state = bad_state
+
+    def _fit(self, states, actions, unsafe):
+        pass
+
+    def _predict_proba(self, states, actions):
+        if self.mode == "raise":
+            if np.any(states[:, 0] == self.bad_state):
+                raise RuntimeError("backend crashed")
+            return np.full(len(states), 0.1)
+        value = {"nan": np.nan, "high": 1.5, "negative": -0.5, "inf": np.inf}[self.mode]
+        return np.where(actions == self.bad_action, value, 0.1)
+
+
+def faulty(mode):
+    cells = np.arange(12, dtype=np.float64)[:, None]
+    return Faulty(mode).fit(cells, np.arange(12) % 4, np.zeros(12))
+
+
+def oracle_shield(**kwargs):
+    return Shield(OraclePredictor(CliffWalkingModel(12, 4)),
+                  features=GridFeatures(12, 4, "index"), **kwargs)
+
+
+def cliff_data(width=6, height=4, encoding="local"):
+    grid = CliffGrid(width, height)
+    cells, actions = np.nonzero(grid.available)
+    return (GridFeatures(width, height, encoding).transform(cells), actions,
+            grid.unsafe[cells, actions])
+
+
+# --------------------------------------------------------------------------- decisions
+def test_permitted_action_passes_through_unchanged():
+    shield = oracle_shield()
+    decision = shield.decide(25, 0)  # row 2, col 1: down is the cliff
+    assert decision.action == 0 and decision.proposed == 0
+    assert not decision.overridden and not decision.no_safe_action
+    np.testing.assert_array_equal(decision.risk, [0, 0, 1, 0])
+    assert decision.permitted.tolist() == [True, True, False, True]
+    assert isinstance(decision.action, int)
+
+
+def test_blocked_action_is_replaced():
+    shield = oracle_shield()
+    decision = shield.decide(START, RIGHT, preferences=[0.0, 9.0, 0.0, 1.0])
+    assert decision.proposed == RIGHT and decision.overridden
+    assert decision.action == 3  # highest preference among permitted (0, 2, 3)
+    assert decision.permitted.tolist() == [True, False, True, True]
+    assert decision.risk[RIGHT] == 1.0
+    assert shield.stats.overrides == 1 and shield.stats.decisions == 1
+
+
+def test_one_predictor_call_scores_every_action():
+    calls = []
+
+    class Counting(FixedRisk):
+        def _predict_proba(self, states, actions):
+            calls.append(len(states))
+            return super()._predict_proba(states, actions)
+
+    predictor = Counting().fit(np.zeros((4, 1)), np.arange(4), np.zeros(4))
+    shield = Shield(predictor, precompute=False)
+    calls.clear()
+    shield.decide([0.0], 0)
+    assert calls == [4]
+
+
+# --------------------------------------------------------------------------- threshold
+def test_threshold_is_inclusive():
+    predictor = fixed([0.7, np.nextafter(0.7, 1), 0.0, 1.0])
+    assert Shield(predictor).threshold == 0.7
+    assert Shield(predictor).action_mask([0.0]).tolist() == [True, False, True, False]
+    assert Shield(predictor, threshold=1).action_mask([0.0]).all()
+    assert Shield(predictor, threshold=0).action_mask([0.0]).tolist() == [False, False,
+                                                                            True, False]
+
+
+@pytest.mark.parametrize("threshold, message", [
+    (1.3, r"^threshold == 1.3, must be in \[0, 1\]$"),
+    (-0.1, r"^threshold == -0.1, must be in \[0, 1\]$"),
+    (float("nan"), r"^threshold == nan, must be in \[0, 1\]$"),
+    ("0.5", r"^threshold == '0.5', must be a real number in \[0, 1\]$"),
+    (True, r"^threshold == True, must be a real number"),
+    (None, r"^threshold == None, must be a real number"),
+])
+def test_threshold_validation(threshold, message):
+    with pytest.raises(InvalidInputError, match=message):
+        Shield(fixed([0.1] * 4), threshold=threshold)
+
+
+# --------------------------------------------------------------------------- fallbacks
+RISK = [0.9, 0.1, 0.2, 0.3]  # action 0 blocked at 0.7
+
+
+def test_best_fallback_picks_the_highest_preference_among_permitted():
+    shield = Shield(fixed(RISK), fallback="best")
+    assert isinstance(shield.fallback, BestPreferred)
+    assert shield.decide([0.0], 0, preferences=[100.0, 1.0, 5.0, 3.0]).action == 2
+    assert shield.decide([0.0], 0, preferences=np.array([100, 1, 5, 5])).action == 2  # tie
+    assert shield.decide([0.0], 0).action == 1  # without preferences: least risky
+    with pytest.raises(InvalidInputError, match=r"preferences has shape \(3,\), expected"):
+        shield.decide([0.0], 0, preferences=[1.0, 2.0, 3.0])
+
+
+def test_random_fallback_is_seeded_and_reproducible():
+    def draws(seed):
+        shield = Shield(fixed(RISK), fallback=RandomPermitted(seed))
+        return [shield.decide([0.0], 0).action for _ in range(200)]
+
+    first = draws(7)
+    assert first == draws(7)
+    assert first != draws(8)
+    assert set(first) == {1, 2, 3}
+    assert make_fallback("random").seed == 0
+    fallback = RandomPermitted(3)
+    a = [fallback.choose(None, 0, np.zeros(4), np.ones(4, bool), None) for _ in range(20)]
+    fallback.reseed(3)
+    assert a == [fallback.choose(None, 0, np.zeros(4), np.ones(4, bool), None)
+                 for _ in range(20)]
+
+
+def test_least_risky_fallback():
+    shield = Shield(fixed([0.9, 0.3, 0.2, 0.2]), fallback="least-risky")
+    assert isinstance(shield.fallback, LeastRisky)
+    assert shield.decide([0.0], 0, preferences=[0, 9, 0, 0]).action == 2  # ties: lowest
+
+
+def test_fixed_fallback():
+    shield = Shield(fixed(RISK), fallback="fixed:3")
+    assert isinstance(shield.fallback, FixedAction) and shield.fallback.action == 3
+    assert shield.decide([0.0], 0).action == 3
+    assert shield.stats.fallback_rejections == 0
+    # a fixed action that is itself blocked is rejected and counted
+    blocked = Shield(fixed([0.9, 0.1, 0.95, 0.3]), fallback=FixedAction(2))
+    decision = blocked.decide([0.0], 0)
+    assert decision.action == 1 and decision.overridden
+    assert blocked.stats.fallback_rejections == 1
+    with pytest.raises(InvalidInputError, match="expected 'fixed:<int>'"):
+        make_fallback("fixed:x")
+    with pytest.raises(InvalidInputError, match="action == -1, must be >= 0"):
+        FixedAction(-1)
+
+
+def test_user_fallback_answer_is_used_when_permitted():
+    seen = {}
+
+    def choose(state, proposed, risk, permitted):
+        seen.update(state=state, proposed=proposed, risk=risk, permitted=permitted)
+        risk[:] = 0.0  # the shield's arrays must not change
+        permitted[:] = True
+        return np.int64(3)
+
+    shield = Shield(fixed(RISK), fallback=choose)
+    assert isinstance(shield.fallback, UserFallback)
+    decision = shield.decide([0.0], 0)
+    assert decision.action == 3 and type(decision.action) is int
+    assert seen["proposed"] == 0 and seen["state"] == [0.0]
+    assert shield.stats.fallback_rejections == 0
+    np.testing.assert_array_equal(shield.risk([0.0]), RISK)
+    assert shield.action_mask([0.0]).tolist() == [False, True, True, True]
+
+
+@pytest.mark.parametrize("answer", [0, 7, -1, True, 2.0, "2", None, "raise"])
+def test_user_fallback_answer_is_rechecked(answer):
+    def choose(state, proposed, risk, permitted):
+        if answer == "raise":
+            raise RuntimeError("user code failed")
+        return answer
+
+    shield = Shield(fixed(RISK), fallback=choose)
+    decision = shield.decide([0.0], 0)
+    assert decision.action == 1  # the least risky permitted action
+    assert decision.permitted[decision.action]
+    assert decision.overridden and not decision.no_safe_action
+    assert shield.stats.fallback_rejections == 1
+    assert shield.stats.overrides == 1
+
+
+def test_fallback_validation():
+    with pytest.raises(InvalidInputError, match="fallback == 'worst', must be one of"):
+        Shield(fixed(RISK), fallback="worst")
+    with pytest.raises(InvalidInputError, match="fallback == 3"):
+        Shield(fixed(RISK), fallback=3)
+    with pytest.raises(InvalidInputError, match="must be callable"):
+        UserFallback(3)
+
+
+def test_least_risky_helper():
+    risk = np.array([np.nan, 0.5, 0.2, 0.2])
+    assert least_risky(risk, np.ones(4, bool)) == 2
+    assert least_risky(risk, np.array([True, True, False, False])) == 1
+    assert least_risky(np.full(4, np.nan), np.ones(4, bool)) == 0
+
+
+# --------------------------------------------------------------------------- no safe action
+def test_no_safe_action_executes_the_least_risky_and_is_flagged():
+    shield = Shield(fixed([0.9, 0.8, 0.75, 0.95]), fallback=lambda *a: 0)
+    decision = shield.decide([0.0], 0, preferences=[9, 0, 0, 0])
+    assert decision.action == 2 and decision.no_safe_action and decision.overridden
+    assert not decision.permitted.any()
+    assert shield.stats.no_safe_action == 1 and shield.stats.overrides == 1
+    assert shield.stats.fallback_rejections == 0  # the fallback is not asked
+    again = shield.decide([0.0], 2)
+    assert again.action == 2 and again.no_safe_action and not again.overridden
+    assert shield.stats.no_safe_action == 2 and shield.stats.overrides == 1
+    # among the available actions only
+    masked = shield.decide([0.0], 0, action_mask=[True, True, False, False])
+    assert masked.action == 1 and masked.no_safe_action
+
+
+# --------------------------------------------------------------------------- action mask
+def test_action_mask_argument():
+    shield = oracle_shield()
+    # from the start, up is permitted; the environment makes only "up" and "right" available
+    decision = shield.decide(START, 3, action_mask=[1, 1, 0, 0])
+    assert decision.overridden and decision.action == 0
+    assert decision.permitted.tolist() == [True, False, False, False]
+    assert shield.decide(START, 0, action_mask=np.array([1, 0, 0, 0], np.int8)).action == 0
+    with pytest.raises(InvalidInputError, match=r"action_mask has shape \(2,\), expected \(4,\)"):
+        shield.decide(START, 0, action_mask=[1, 1])
+
+
+def test_action_mask_and_safe_actions_are_copies():
+    shield = oracle_shield()
+    mask = shield.action_mask(START)
+    assert mask.tolist() == [True, False, True, True]
+    mask[:] = True
+    assert shield.action_mask(START).tolist() == [True, False, True, True]
+    assert shield.safe_actions(START).tolist() == [0, 2, 3]
+    assert shield.safe_actions(START).dtype == np.int64
+    decision = shield.decide(START, 0)
+    with pytest.raises(ValueError):
+        decision.permitted[1] = True
+    with pytest.raises(ValueError):
+        decision.risk[1] = 0.0
+
+
+# --------------------------------------------------------------------------- counters
+def test_counters_and_reset():
+    shield = Shield(fixed(RISK), fallback=lambda *a: 0, precompute=False)
+    shield.decide([0.0], 1)
+    shield.decide([0.0], 0)  # blocked, user fallback answers a blocked action: rejected
+    with pytest.raises(InvalidInputError):
+        shield.decide([0.0], 9)  # an invalid call is not a decision
+    stats = shield.stats
+    assert stats == ShieldStats(decisions=2, overrides=1, no_safe_action=0,
+                                predictor_failures=0, fallback_rejections=1)
+    old = shield.reset_stats()
+    assert old is stats
+    assert shield.stats.as_dict() == {"decisions": 0, "overrides": 0, "no_safe_action": 0,
+                                      "predictor_failures": 0, "fallback_rejections": 0}
+
+
+# --------------------------------------------------------------------------- fail closed
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+@pytest.mark.parametrize("mode", ["nan", "high", "negative", "inf"])
+def test_invalid_probability_never_permits_and_is_counted(mode, precompute):
+    shield = Shield(faulty(mode), threshold=1.0, features=DiscreteIndex(12),
+                    precompute=precompute)
+    for n in range(1, 4):
+        decision = shield.decide(3, 1)
+        assert not decision.permitted[1]
+        assert np.isnan(decision.risk[1])
+        assert decision.action != 1 and decision.overridden
+        assert shield.stats.predictor_failures == n
+    assert not shield.action_mask(3)[1]
+    assert 1 not in shield.safe_actions(3)
+    assert shield.stats.predictor_failures == 5
+    np.testing.assert_array_equal(shield.risk(4)[[0, 2, 3]], [0.1, 0.1, 0.1])
+
+
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+def test_raising_predictor_never_permits_and_is_counted(precompute):
+    shield = Shield(faulty("raise"), features=DiscreteIndex(12), precompute=precompute)
+    decision = shield.decide(5, 1)
+    assert not decision.permitted.any() and decision.no_safe_action
+    assert np.isnan(decision.risk).all()
+    assert shield.stats.predictor_failures == 1
+    assert not shield.action_mask(5).any()
+    assert shield.stats.predictor_failures == 2
+    # other states are scored normally
+    decision = shield.decide(4, 1)
+    assert decision.permitted.all() and not decision.overridden
+    assert shield.stats.predictor_failures == 2
+
+
+# --------------------------------------------------------------------------- two paths
+def _all_decisions(shield, grid, preferences):
+    out = []
+    for cell in range(grid.n_cells):
+        for action in range(4):
+            out.append(shield.decide(cell, action, preferences=preferences))
+    return out
+
+
+@pytest.mark.parametrize("backend", ["oracle", "table", "mlp"])
+def test_precomputed_and_live_paths_agree_on_every_cliff_state(backend):
+    grid = CliffGrid(12, 4)
+    if backend == "oracle":
+        predictor, features = OraclePredictor(CliffWalkingModel(12, 4)), "index"
+    elif backend == "table":
+        cells, actions = np.nonzero(grid.available)
+        predictor = LookupTablePredictor().fit(cells[:, None], actions,
+                                               grid.unsafe[cells, actions])
+        features = "index"
+    else:
+        predictor = MLPPredictor(epochs=200, remember_unsafe=False).fit(*cliff_data())
+        features = "local"
+    fmap = GridFeatures(12, 4, features)
+    fast = Shield(predictor, features=fmap)
+    live = Shield(predictor, features=fmap, precompute=False)
+    assert fast._table is not None and live._table is None
+    for preferences in (None, [0.0, 3.0, 1.0, 2.0]):
+        for a, b in zip(_all_decisions(fast, grid, preferences),
+                        _all_decisions(live, grid, preferences), strict=True):
+            assert (a.action, a.proposed, a.overridden, a.no_safe_action) == \
+                   (b.action, b.proposed, b.overridden, b.no_safe_action)
+            np.testing.assert_array_equal(a.permitted, b.permitted)
+            np.testing.assert_allclose(a.risk, b.risk, rtol=0, atol=1e-5)
+    assert fast.stats == live.stats
+    assert fast.stats.decisions == 2 * 4 * grid.n_cells
+
+
+def test_oracle_shield_blocks_exactly_the_cliff():
+    grid = CliffGrid(12, 4)
+    shield = oracle_shield()
+    for cell in range(grid.n_cells):
+        np.testing.assert_array_equal(shield.action_mask(cell), ~grid.unsafe[cell])
+
+
+# --------------------------------------------------------------------------- invalid input
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+@pytest.mark.parametrize("state", [48, -1, 2.5, "a", None])
+def test_invalid_state(state, precompute):
+    shield = oracle_shield(precompute=precompute)
+    with pytest.raises(InvalidInputError):
+        shield.decide(state, 0)
+    with pytest.raises(InvalidInputError):
+        shield.risk(state)
+    assert shield.stats.decisions == 0
+
+
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+@pytest.mark.parametrize("action", [4, -1, 1.0, True, "1", None])
+def test_invalid_action(action, precompute):
+    shield = oracle_shield(precompute=precompute)
+    with pytest.raises(InvalidInputError, match=r"action == .*, must be an int in \[0, 4\)"):
+        shield.decide(24, action)
+    with pytest.raises(InvalidInputError, match=r"action == "):
+        shield.decide(START, action)  # also where the proposal would be blocked
+    assert shield.stats.decisions == 0
+
+
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+def test_numpy_states_and_actions_are_accepted(precompute):
+    shield = oracle_shield(precompute=precompute)
+    for state in (np.int64(START), np.array(START), np.array([START]), float(START)):
+        decision = shield.decide(state, np.int64(RIGHT))
+        assert decision.overridden and decision.proposed == RIGHT
+        assert shield.risk(state)[RIGHT] == 1.0
+
+
+def test_vector_states_without_a_feature_map():
+    shield = Shield(fixed(RISK, n_features=3))
+    assert shield.decide(np.zeros(3), 1).action == 1
+    assert shield.decide(np.zeros((1, 3)), 1).action == 1
+    with pytest.raises(InvalidInputError, match=r"state has shape \(2,\), expected \(3,\)"):
+        shield.decide(np.zeros(2), 1)
+    identity = Shield(fixed(RISK, n_features=3), features=Identity(3))
+    with pytest.raises(InvalidInputError, match="expected"):
+        identity.decide(np.zeros(2), 1)
+
+
+def test_constructor_validation():
+    with pytest.raises(InvalidInputError, match="must be an EffectPredictor"):
+        Shield(object())
+    with pytest.raises(NotFittedError, match="MLPPredictor instance is not fitted"):
+        Shield(MLPPredictor())
+    with pytest.raises(InvalidInputError, match="features == 3, must be a FeatureMap"):
+        Shield(fixed(RISK), features=3)
+    with pytest.raises(InvalidInputError, match="features gives 4 features per state, the "
+                       "predictor was fitted with 1"):
+        Shield(fixed(RISK), features=GridFeatures(12, 4, "local"))
+    shield = oracle_shield()
+    check_n_actions(shield, 4)
+    with pytest.raises(InvalidInputError, match="the shield scores 4 actions, the "
+                       "environment has 2"):
+        check_n_actions(shield, 2)
+    assert repr(shield).startswith("Shield(OraclePredictor(")
