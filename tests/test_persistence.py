@@ -171,7 +171,7 @@ def test_shield_with_a_user_fallback_cannot_be_saved(tmp_path):
 
 def test_table_with_a_lambda_discretiser_cannot_be_saved(tmp_path):
     predictor = LookupTablePredictor(discretizer=lambda s: 0).fit([[0.1]], [0], [0])
-    with pytest.raises(PersistenceError, match="discretizer == .* cannot be saved as data"):
+    with pytest.raises(PersistenceError, match=r"discretizer == .* cannot be saved as data"):
         predictor.save(tmp_path / "p.npz")
     assert list(tmp_path.iterdir()) == []
 
@@ -333,7 +333,7 @@ def test_not_a_shieldkit_file(tmp_path):
     with pytest.raises(PersistenceError, match="corrupted header"):
         load_predictor(tmp_path / "j.npz")
     np.save(tmp_path / "a.npy", np.zeros(3))
-    with pytest.raises(PersistenceError, match="not an .npz archive"):
+    with pytest.raises(PersistenceError, match=r"not an \.npz archive"):
         load_predictor(tmp_path / "a.npy")
     (tmp_path / "t.npz").write_text("hello")
     with pytest.raises(PersistenceError, match="not a readable shieldkit file"):

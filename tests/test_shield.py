@@ -446,3 +446,26 @@ def test_constructor_validation():
                        "environment has 2"):
         check_n_actions(shield, 2)
     assert repr(shield).startswith("Shield(OraclePredictor(")
+
+
+def test_feature_maps():
+    identity = Identity(2)
+    assert identity([1, 2]).tolist() == [1.0, 2.0]
+    with pytest.raises(InvalidInputError, match=r"observations have shape \(2, 3\), "
+                       r"expected \(n, 2\)"):
+        identity.transform(np.zeros((2, 3)))  # not silently reshaped to (3, 2)
+    with pytest.raises(InvalidInputError, match=r"observation has shape \(3,\)"):
+        identity(np.zeros(3))
+    from shieldkit import Columns
+
+    columns = Columns([2, 3])
+    assert columns([0, 1, 2, 3]).tolist() == [2.0, 3.0]
+    assert columns.transform(np.arange(8).reshape(2, 4)).tolist() == [[2, 3], [6, 7]]
+    index = DiscreteIndex(5)
+    assert (index.n_features, index.n_observations) == (1, 5)
+    assert index(3).tolist() == [3.0]
+    assert index.all_observations().tolist() == [0, 1, 2, 3, 4]
+    with pytest.raises(TypeError, match="no finite observation space"):
+        identity.all_observations()
+    assert DiscreteIndex.from_config(index.to_config()) == index
+    assert hash(Columns([2, 3])) == hash(columns) and Columns([3]) != columns

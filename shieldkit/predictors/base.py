@@ -52,7 +52,8 @@ class EffectPredictor(ABC):
     # ----------------------------------------------------------------- backend hooks
     @abstractmethod
     def _fit(self, states: np.ndarray, actions: np.ndarray, unsafe: np.ndarray) -> None:
-        """Learn from validated data: states (n, d) float64, actions (n,) int64, unsafe (n,) bool."""
+        """Learn from validated data: states (n, d) float64, actions (n,) int64, unsafe (n,)
+        bool."""
 
     @abstractmethod
     def _predict_proba(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:

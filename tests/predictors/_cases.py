@@ -1,4 +1,4 @@
-"""Shared data and backend cases for the predictor tests (fixtures in conftest.py).
+"""Shared data and backend cases for the predictor tests (the fixtures are in test_contract.py).
 
 The data are every available (cell, action) pair of the 6x4 controlled Cliff Walking grid
 (walls "blocked": 76 pairs, 12 of them unsafe), as cell indices (for the oracle and the

@@ -1,4 +1,4 @@
-"""The EffectPredictor contract, shared by every backend (parametrised in conftest.py)."""
+"""The EffectPredictor contract, shared by every backend (the cases are in _cases.py)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import re
 
 import numpy as np
 import pytest
+from _cases import CASES, Case, cliff_data
 
 from shieldkit import Shield
 from shieldkit.envs import CliffGrid, GridFeatures
@@ -17,7 +18,21 @@ from shieldkit.errors import (
 )
 from shieldkit.predictors import EffectPredictor, MLPPredictor
 
-from _cases import cliff_data
+
+@pytest.fixture(params=CASES, ids=[c.name for c in CASES])
+def case(request) -> Case:
+    return request.param
+
+
+_FITTED: dict[str, EffectPredictor] = {}
+
+
+@pytest.fixture
+def fitted(case: Case) -> EffectPredictor:
+    """The case's predictor fitted on its data (cached: tests must not refit it)."""
+    if case.name not in _FITTED:
+        _FITTED[case.name] = case.fitted()
+    return _FITTED[case.name]
 
 
 # --------------------------------------------------------------------------- basics
@@ -80,7 +95,7 @@ def test_not_fitted_before_fit(case):
 # --------------------------------------------------------------------------- validation
 def _bad_inputs(states, actions, unsafe):
     """(label, states, actions, unsafe, message regex): each breaks one rule."""
-    n, d = states.shape
+    n = len(states)
     nan_states = states.copy()
     nan_states[1, 0] = np.nan
     inf_states = states.copy()
@@ -95,7 +110,7 @@ def _bad_inputs(states, actions, unsafe):
     labels[0] = 2
     return [
         ("1-D states", states[:, 0], actions, unsafe,
-         r"2D array for states .* got 1D array of shape \(%d,\)" % n),
+         rf"2D array for states .* got 1D array of shape \({n},\)"),
         ("NaN state", nan_states, actions, unsafe, r"states must hold finite values; "
          r"states\[1, 0\] == nan"),
         ("inf state", inf_states, actions, unsafe, r"states\[2, 0\] == inf"),
@@ -105,11 +120,11 @@ def _bad_inputs(states, actions, unsafe):
          r"actions must hold integers, got actions\[3\] == 1.5"),
         ("string actions", states, actions.astype(str), unsafe, r"actions must hold integers"),
         ("short actions", states, actions[:-1], unsafe,
-         r"actions has shape \(%d,\), expected \(%d,\)" % (n - 1, n)),
+         rf"actions has shape \({n - 1},\), expected \({n},\)"),
         ("labels not 0/1", states, actions, labels, r"unsafe must hold booleans or 0/1, got "
          r"values \[0, 1, 2\]"),
         ("short labels", states, actions, unsafe[:-1],
-         r"unsafe has shape \(%d,\), expected \(%d,\)" % (n - 1, n)),
+         rf"unsafe has shape \({n - 1},\), expected \({n},\)"),
         ("empty states", states[:0], actions[:0], unsafe[:0], r"states has 0 samples"),
     ]
 
@@ -132,7 +147,7 @@ def test_fit_validates_input(case, index):
 @pytest.mark.parametrize("index", [i for i in range(11) if i not in (8, 9)])
 def test_predict_proba_validates_input(case, fitted, index):
     states, actions, unsafe = case.data()
-    label, s, a, _, message = _bad_inputs(states, actions, unsafe)[index]
+    _, s, a, _, message = _bad_inputs(states, actions, unsafe)[index]
     with pytest.raises(InvalidInputError, match=message):
         fitted.predict_proba(s, a)
 
@@ -309,3 +324,31 @@ def test_backend_breaking_the_contract_is_named(answer, message):
         predictor.predict_proba(states[:4], actions[:4])
     with pytest.raises(BackendContractError, match=r"backend _Broken "):
         predictor.risk(states[0])
+
+
+def test_known_unsafe_pairs_match_a_plain_set():
+    """Randomised against a Python set: repeats, -0.0, shared hash buckets, save arrays."""
+    from shieldkit.predictors import KnownUnsafePairs
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        d, k = int(rng.integers(1, 5)), int(rng.integers(1, 4))
+        pool = rng.integers(-3, 4, size=(60, d)).astype(np.float64) * 0.5
+        states = pool[rng.integers(0, 60, size=int(rng.integers(0, 150)))]
+        actions = rng.integers(0, k, size=len(states))
+        known = KnownUnsafePairs(states, actions, k)
+        truth = {(tuple(s + 0.0), int(a)) for s, a in zip(states, actions, strict=True)}
+        assert len(known) == len(truth)
+        queries = pool[rng.integers(0, 60, size=200)]
+        queries = np.where(rng.random(queries.shape) < 0.3, -queries, queries)  # -0.0 too
+        query_actions = rng.integers(0, k, size=200)
+        expected = [(tuple(s + 0.0), int(a)) in truth
+                    for s, a in zip(queries, query_actions, strict=True)]
+        np.testing.assert_array_equal(known.contains(queries, query_actions), expected)
+        reloaded = KnownUnsafePairs.from_arrays(*known.to_arrays().values())
+        np.testing.assert_array_equal(reloaded.contains(queries, query_actions), expected)
+        for state in queries[:20]:
+            mask = known.mask(state)
+            got = np.zeros(k, bool) if mask is None else mask
+            np.testing.assert_array_equal(
+                got, [(tuple(state + 0.0), a) in truth for a in range(k)])
