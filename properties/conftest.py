@@ -35,7 +35,7 @@ settings.register_profile(
 settings.register_profile(
     "thorough",
     max_examples=1000,
-    stateful_step_count=100,
+    stateful_step_count=50,  # Hypothesis's default; 100 trips large_base_example
     deadline=None,
     print_blob=True,
 )
@@ -53,7 +53,8 @@ def cliff6_data():
 
 @pytest.fixture(scope="session")
 def cliff_mlp(cliff6_data):
-    """The default CA predictor (shared with ``shieldkit verify``; cached in the process): MLP (190 hidden, 1500 epochs) on the local encoding."""
+    """The default CA predictor: MLP (190 hidden, 1500 epochs) on the local encoding
+    (the one ``shieldkit verify`` builds; cached in the process)."""
     from shieldkit.verify import _default_cliff_predictor
 
     return _default_cliff_predictor("local", 0, 190, 1500)
@@ -69,24 +70,9 @@ def cliff_table(cliff6_data):
 
 
 # --------------------------------------------------------------------------- cart-pole
-def _cartpole_available() -> bool:
-    try:
-        from shieldkit.envs import cartpole  # noqa: F401
-        from shieldkit.discretize import Boxes  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-CARTPOLE = _cartpole_available()
-needs_cartpole = pytest.mark.skipif(not CARTPOLE, reason="shieldkit.envs.cartpole missing")
-
-
 @pytest.fixture(scope="session")
 def cartpole_data():
     """One-step labelled transitions of 10 random episodes in the controlled setup."""
-    if not CARTPOLE:
-        pytest.skip("shieldkit.envs.cartpole missing")
     from shieldkit.verify import collect_cartpole_data
 
     states, actions, unsafe = collect_cartpole_data("controlled", episodes=10, seed=0)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import needs_cartpole
 
 from shieldkit import Shield
 from shieldkit.envs.cliff_walking import GridFeatures
@@ -61,7 +60,6 @@ def test_cliff_mlp_holds_at_any_threshold_below_one(cliff6_data, cliff_mlp, thre
     assert_never_permits(shield, unsafe_pairs(cells.tolist(), actions, unsafe))
 
 
-@needs_cartpole
 @pytest.mark.parametrize("backend", ["mlp", "table"])
 def test_cartpole_never_permits_its_unsafe_training_pairs(cartpole_data, cartpole_mlp,
                                                           cartpole_table, backend):
@@ -75,7 +73,6 @@ def test_cartpole_never_permits_its_unsafe_training_pairs(cartpole_data, cartpol
                                  unsafe_pairs(states, actions, unsafe))
 
 
-@needs_cartpole
 def test_cartpole_table_cells_alone_would_permit_some(cartpole_data, cartpole_table):
     """Why the hard constraint matters (not a property; documents the data): without the
     remembered pairs, some unsafe training pairs sit in cells whose unsafe frequency is

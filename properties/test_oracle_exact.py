@@ -16,7 +16,6 @@ import math
 import numpy as np
 import pytest
 from _helpers import cartpole_states, decision_cells
-from conftest import needs_cartpole
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -72,11 +71,6 @@ def test_cliff_oracle_is_exact_on_every_cell_with_stay_walls():
                        list(range(48)))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core: CliffGrid (walls='blocked') marks the off-grid 'down' move from a cliff cell "
-    "unsafe (it 'stays' in the cliff), but CliffWalkingEnv.step executes a blocked move "
-    "as a safe stay; cliff cells are never occupied, so it is a false block of the "
-    "oracle, not a false permit"))
 def test_cliff_oracle_is_exact_on_every_cell_with_blocked_walls():
     """Every cell of the 12x4 grid, cliff cells and goal included, blocked walls."""
     cliff_oracle_exact(cliff_oracle_shield(12, 4, "blocked"), CliffWalkingEnv(12, 4, "blocked"),
@@ -112,7 +106,6 @@ def cartpole_oracle_shield(model) -> Shield:
     return Shield(OraclePredictor(model))
 
 
-@needs_cartpole
 def test_cartpole_one_step_oracle_is_exact():
     """``Shield(OraclePredictor(CartPoleModel()))`` against the full-setup environment."""
     from shieldkit.envs.cartpole import CartPoleModel
@@ -120,7 +113,6 @@ def test_cartpole_one_step_oracle_is_exact():
     cartpole_oracle_exact(cartpole_oracle_shield(CartPoleModel()))
 
 
-@needs_cartpole
 def test_cartpole_one_step_oracle_is_exact_in_the_controlled_setup():
     """The same with the crib (controlled setup) on both sides."""
     from shieldkit.envs.cartpole import CartPoleModel
@@ -129,7 +121,6 @@ def test_cartpole_one_step_oracle_is_exact_in_the_controlled_setup():
                           setup="controlled")
 
 
-@needs_cartpole
 def test_cartpole_models_satisfy_the_safety_model_protocol():
     """``Shield(OraclePredictor(CartPoleModel()))`` works as it is (they have
     ``n_features``, the SafetyModel protocol's attribute)."""

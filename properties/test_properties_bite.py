@@ -14,7 +14,6 @@ import os
 import numpy as np
 import pytest
 from _helpers import ShiftedCliffModel, decision_cells
-from conftest import needs_cartpole
 from hypothesis import HealthCheck, Phase
 from hypothesis import settings as hypothesis_settings
 from hypothesis.stateful import run_state_machine_as_test
@@ -115,7 +114,6 @@ def test_oracle_exact_catches_an_oracle_off_by_one_cell():
         cliff_oracle_exact(shield, CliffWalkingEnv(12, 4), decision_cells(12, 4))
 
 
-@needs_cartpole
 def test_oracle_exact_catches_a_cartpole_oracle_with_the_wrong_angle():
     """Defect: the oracle's unsafe angle is 21 degrees instead of the environment's 20."""
     from shieldkit.envs.cartpole import CartPoleModel, CartPoleParams
@@ -131,7 +129,6 @@ def test_shielded_run_catches_an_oracle_off_by_one_cell():
         run_state_machine_as_test(cliff_machine(lambda: ShiftedCliffModel(12, 4)))
 
 
-@needs_cartpole
 def test_shielded_run_catches_a_cartpole_oracle_with_the_wrong_angle():
     from shieldkit.envs.cartpole import CartPoleModel, CartPoleParams
 
@@ -175,7 +172,7 @@ class TrustingShield(Shield):
         prefs = None if preferences is None else np.asarray(preferences, dtype=float)
         try:
             action = self.fallback.choose(state, proposed, risk, permitted, prefs)
-        except Exception:  # noqa: BLE001 - the defect keeps the proposal
+        except Exception:  # the defect keeps the proposal
             action = proposed
         return Decision(action, proposed, risk, permitted, True, False)
 
@@ -198,7 +195,7 @@ class FailOpenShield(Shield):
     def _score(self, observation):
         try:
             risk = np.asarray(self.predictor.risk_unchecked(self._encode(observation)), float)
-        except Exception:  # noqa: BLE001 - the planted defect
+        except Exception:  # the planted defect
             return np.zeros(self.n_actions), np.ones(self.n_actions, dtype=bool)
         return risk, ~(risk > self.threshold)
 
@@ -223,7 +220,6 @@ def test_persistence_catches_a_loader_that_mixes_up_table_rows(cliff_table, monk
         persistence_roundtrip(shield, range(24))
 
 
-@needs_cartpole
 def test_persistence_catches_a_lossy_mlp_save(cartpole_mlp, monkeypatch):
     """Defect: the MLP's weights saved as float16 (drawn continuous states)."""
     from _helpers import cartpole_states
@@ -255,7 +251,7 @@ def test_determinism_catches_an_unseeded_fit(cliff6_data):
     quick = hypothesis_settings(NO_SHRINK, max_examples=2,
                                 suppress_health_check=[HealthCheck.too_slow])
     with pytest.raises(FAILS):
-        quick(lambda: deterministic_fit(make, cliff6_data))()
+        deterministic_fit(make, cliff6_data, settings=quick)
 
 
 class GlobalRandomPermitted(RandomPermitted):

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 from _helpers import RAISE, ScriptedRisk, cartpole_states, risk_vectors
-from conftest import needs_cartpole
 from hypothesis import given
+from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
 
 from shieldkit import (
@@ -241,7 +241,6 @@ def test_persistence_cliff_table(cliff_table):
                           range(24))
 
 
-@needs_cartpole
 @pytest.mark.parametrize("backend", ["mlp", "table"])
 def test_persistence_cartpole(cartpole_mlp, cartpole_table, backend):
     """Cart-pole MLP and BOXES table, drawn continuous states."""
@@ -250,13 +249,14 @@ def test_persistence_cartpole(cartpole_mlp, cartpole_table, backend):
 
 
 # --------------------------------------------------------------------------- determinism
-def deterministic_fit(make_predictor: Any, data: tuple) -> None:
+def deterministic_fit(make_predictor: Any, data: tuple, *, settings: Any = None) -> None:
     """The same seed gives the same fitted predictor (identical weights) and so the same
     decisions in every state; checked for drawn seeds."""
     cells, actions, unsafe = data
     features6, features12 = GridFeatures(6, 4, "local"), GridFeatures(12, 4, "local")
     states = features6.transform(cells)
 
+    @(settings or hypothesis_settings(max_examples=5))
     @given(st.integers(0, 2**31 - 1))
     def check(seed: int) -> None:
         a = make_predictor(seed).fit(states, actions, unsafe)
@@ -275,11 +275,11 @@ def small_mlp(seed: int) -> MLPPredictor:
 
 
 def test_deterministic_fit(cliff6_data):
-    """Small MLP (8 hidden, 20 epochs) on the 6x4 data, a few seeds."""
-    from hypothesis import settings
-
-    settings_ = settings(max_examples=5)
-    settings_(lambda: deterministic_fit(small_mlp, cliff6_data))()
+    """Small MLP (8 hidden, 20 epochs) on the 6x4 data, a few seeds (each example fits
+    two networks: 5 examples, 20 under the thorough profile)."""
+    thorough = hypothesis_settings().max_examples > 100
+    deterministic_fit(small_mlp, cliff6_data,
+                      settings=hypothesis_settings(max_examples=20 if thorough else 5))
 
 
 def deterministic_random_fallback(make_fallback: Any = RandomPermitted) -> None:

@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 from _helpers import cartpole_states, decision_cells
-from conftest import needs_cartpole
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
 
@@ -116,7 +115,7 @@ def cartpole_machine(model_factory=None, setup: str = "full"):
 
 def _cartpole_testcase(**kwargs):
     try:
-        return needs_cartpole(cartpole_machine(**kwargs).TestCase)
+        return cartpole_machine(**kwargs).TestCase
     except ImportError:  # pragma: no cover - the cart-pole is being written
         return None
 
@@ -124,7 +123,6 @@ def _cartpole_testcase(**kwargs):
 TestCartPoleShieldedRun = _cartpole_testcase()
 
 
-@needs_cartpole
 def test_cartpole_horizon_oracle_run_stays_safe():
     """The same machine with the 10-step horizon oracle (which flags one action where
     the one-step oracle flags both or neither)."""

@@ -660,7 +660,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--predictor", choices=("oracle", "ca-mlp", "table"), default="ca-mlp",
                        help="build this shield (default: the CA MLP)")
     parser.add_argument("--encoding", choices=("local", "index", "absolute", "normalised"),
-                        default=None, help="cliff state encoding of ca-mlp and table (default local)")
+                        default=None,
+                        help="cliff state encoding of ca-mlp and table (default local)")
     parser.add_argument("--threshold", type=float, default=0.7)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--all-cells", action="store_true",

@@ -64,8 +64,13 @@ class CliffGrid:
             for action, (dr, dc) in _MOVES.items():
                 r, c = row + dr, col + dc
                 if not (0 <= r < self.height and 0 <= c < self.width):
+                    if self.walls == "blocked":
+                        # Unavailable; executed anyway, the environment stays (safe, -1).
+                        tables["available"][cell, action] = False
+                        tables["next_cell"][cell, action] = cell
+                        tables["reward"][cell, action] = -1.0
+                        continue
                     r, c = row, col
-                    tables["available"][cell, action] = self.walls == "stay"
                 target = r * self.width + c
                 if self.is_cliff(target):
                     tables["next_cell"][cell, action] = self.start
