@@ -1,0 +1,304 @@
+"""ShieldWrapper and VectorShieldWrapper: gating, info, masks, autoreset, speed."""
+
+from __future__ import annotations
+
+import timeit
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+from shieldkit import (
+    DiscreteIndex,
+    InvalidInputError,
+    LookupTablePredictor,
+    OraclePredictor,
+    Shield,
+)
+from shieldkit.envs.cliff_walking import CliffGrid, GridFeatures
+from shieldkit.envs.toy_text import cliff_fall, oracle_shield
+from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
+
+START, RIGHT, UP, DOWN, LEFT = 36, 1, 0, 2, 3
+SHIELD_KEYS = {"proposed", "executed", "risk", "intervened", "no_safe_action"}
+
+
+@pytest.fixture
+def shield() -> Shield:
+    return oracle_shield(gym.make("CliffWalking-v1"), cliff_fall)
+
+
+def table_shield() -> Shield:
+    grid = CliffGrid(12, 4, "stay")
+    cells, actions = np.nonzero(np.ones((48, 4), bool))
+    table = LookupTablePredictor(n_actions=4).fit(cells[:, None], actions,
+                                                  grid.unsafe[cells, actions])
+    return Shield(table, features=DiscreteIndex(48))
+
+
+def test_blocked_action_is_replaced_and_reported(shield):
+    env = ShieldWrapper(gym.make("CliffWalking-v1"), shield, unsafe=cliff_fall)
+    obs, _ = env.reset(seed=0)
+    assert obs == START
+    obs, reward, _, _, info = env.step(RIGHT)  # into the cliff
+    assert set(info["shield"]) == SHIELD_KEYS
+    assert info["shield"]["proposed"] == RIGHT and info["shield"]["intervened"]
+    assert info["shield"]["executed"] != RIGHT
+    assert info["shield"]["risk"].tolist() == [0.0, 1.0, 0.0, 0.0]
+    assert reward == -1 and info["cost"] == 0.0 and info["unsafe"] is False
+    assert env.last_decision.action == info["shield"]["executed"]
+
+
+def test_permitted_action_passes_through(shield):
+    env = ShieldWrapper(gym.make("CliffWalking-v1"), shield)
+    env.reset(seed=0)
+    obs, _, _, _, info = env.step(UP)
+    assert obs == 24
+    assert info["shield"] == {**info["shield"], "proposed": UP, "executed": UP,
+                              "intervened": False, "no_safe_action": False}
+    assert info["cost"] == 0.0  # no unsafe signal, no predicate: nothing marks it unsafe
+
+
+def test_cost_from_predicate_and_from_env():
+    # threshold 1 permits every action (risk 1.0 <= 1): the fall happens and is costed
+    permissive = oracle_shield(gym.make("CliffWalking-v1"), cliff_fall, threshold=1.0)
+    env = ShieldWrapper(gym.make("CliffWalking-v1"), permissive, unsafe=cliff_fall)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(RIGHT)
+    assert reward == -100 and info["cost"] == 1.0 and info["unsafe"] is True
+    own = gym.make("shieldkit/CliffWalking-v0")  # reports its own cost: kept
+    base = own.unwrapped
+    wrapped = ShieldWrapper(own, Shield(permissive.predictor, 1.0,
+                                        features=GridFeatures(12, 4, "index")))
+    wrapped.reset(seed=0)
+    assert wrapped.step(RIGHT)[4]["cost"] == 1.0
+    assert base.grid.start == START
+
+
+def test_action_masks_is_a_copy_of_the_permitted_mask(shield):
+    env = ShieldWrapper(gym.make("CliffWalking-v1"), shield)
+    env.reset(seed=0)
+    mask = env.action_masks()
+    assert mask.dtype == bool and mask.tolist() == [True, False, True, True]
+    mask[:] = False
+    assert env.action_masks().tolist() == [True, False, True, True]
+    assert shield.action_mask(START).tolist() == [True, False, True, True]
+
+
+def test_env_action_mask_is_respected():
+    env = gym.make("shieldkit/CliffWalking-v0")  # off-grid moves unavailable
+    base = env.unwrapped
+    shield = Shield(OraclePredictor(base.model()), features=base.features("index"))
+    wrapped = ShieldWrapper(env, shield)
+    _, info = wrapped.reset(seed=0)
+    assert wrapped.action_masks().tolist() == [True, False, False, False]  # only up
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        available = np.asarray(info["action_mask"], bool)
+        _, _, terminated, truncated, info = wrapped.step(int(rng.integers(4)))
+        assert available[info["shield"]["executed"]]
+        assert info["cost"] == 0.0
+        if terminated or truncated:
+            _, info = wrapped.reset()
+
+
+def test_no_safe_action_mask_holds_least_risky():
+    unknown = LookupTablePredictor(n_actions=4).fit([[0.0]], [0], [False])  # rest: unknown
+    shield = Shield(unknown, features=DiscreteIndex(48))
+    env = ShieldWrapper(gym.make("CliffWalking-v1"), shield)
+    env.reset(seed=0)
+    assert env.action_masks().tolist() == [True] * 4  # all equally (un)known
+    _, _, _, _, info = env.step(LEFT)
+    assert info["shield"]["no_safe_action"] and info["shield"]["executed"] == LEFT
+
+
+def test_validation(shield):
+    with pytest.raises(gym.error.ResetNeeded):
+        ShieldWrapper(gym.make("CliffWalking-v1"), shield).step(0)
+    with pytest.raises(InvalidInputError, match="Discrete"):
+        ShieldWrapper(gym.make("Pendulum-v1"), shield)
+    with pytest.raises(InvalidInputError, match="4 actions"):
+        ShieldWrapper(gym.make("CartPole-v1"), shield)
+    with pytest.raises(InvalidInputError, match="Shield"):
+        ShieldWrapper(gym.make("CliffWalking-v1"), "oracle")
+    env = ShieldWrapper(gym.make("CliffWalking-v1"), shield)
+    env.reset(seed=0)
+    with pytest.raises(InvalidInputError, match="action"):
+        env.step(7)
+
+
+@pytest.mark.parametrize("make", [lambda: oracle_shield(gym.make("CliffWalking-v1"),
+                                                         cliff_fall), table_shield],
+                         ids=["oracle", "table"])
+def test_random_policy_never_falls(make):
+    shield = make()
+    env = ShieldWrapper(gym.make("CliffWalking-v1", max_episode_steps=200), shield)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        _, reward, terminated, truncated, _ = env.step(int(rng.integers(4)))
+        assert reward != -100
+        if terminated or truncated:
+            env.reset()
+    assert shield.stats.overrides > 0
+
+
+def _step_time(env, actions, number=4000, repeat=5):
+    it = iter(actions)
+
+    def step():
+        if env.step(next(it))[2]:
+            env.reset()
+    return min(timeit.repeat(step, number=number, repeat=repeat)) / number
+
+
+def test_overhead_against_raw_step(shield):
+    """A guard against regressions (the benchmark measures the 1.5x target): the wrapped
+    step must stay well below a peer library's 3.5x."""
+    raw = gym.make("CliffWalking-v1")
+    wrapped = ShieldWrapper(gym.make("CliffWalking-v1"), shield)
+    raw.reset(seed=0)
+    wrapped.reset(seed=0)
+    actions = np.random.default_rng(0).integers(0, 4, 100_000).tolist()
+    ratios = [_step_time(wrapped, actions) / _step_time(raw, actions) for _ in range(3)]
+    assert min(ratios) < 2.5, ratios
+
+
+# ---------------------------------------------------------------------- vector
+def _vector(mode, num_envs=3, max_steps=None, permissive=False, env_id="CliffWalking-v1"):
+    venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": mode}, max_episode_steps=max_steps)
+    shield = oracle_shield(gym.make("CliffWalking-v1"), cliff_fall,
+                           threshold=1.0 if permissive else 0.7)
+    return VectorShieldWrapper(venv, shield, unsafe=cliff_fall), shield
+
+
+def _count_calls(shield):
+    calls = []
+    original = shield.predictor.predict_proba
+
+    def counting(states, actions):
+        calls.append(len(states))
+        return original(states, actions)
+    shield.predictor.predict_proba = counting
+    return calls
+
+
+def test_vector_one_batched_call_per_step():
+    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=4)
+    calls = _count_calls(shield)
+    env.reset(seed=0)
+    masks = env.action_masks()
+    assert masks.shape == (4, 4) and masks.dtype == bool
+    assert masks.tolist() == [[True, False, True, True]] * 4
+    env.step(np.array([1, 0, 2, 3]))
+    env.step(np.array([0, 0, 0, 0]))
+    env.action_masks()
+    env.action_masks()
+    env.step(np.array([0, 1, 2, 3]))
+    assert calls == [16, 16, 16]
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_vector_random_policy_never_falls(mode):
+    env, shield = _vector(mode, num_envs=4, max_steps=30)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    ended = 0
+    for _ in range(300):
+        _, rewards, terminated, truncated, info = env.step(rng.integers(0, 4, 4))
+        assert (rewards > -100).all() and (info["cost"] == 0).all()
+        assert info["_shield"].all() and info["shield"]["risk"].shape == (4, 4)
+        done = terminated | truncated
+        ended += done.sum()
+        if mode == AutoresetMode.DISABLED and done.any():
+            env.reset(options={"reset_mask": done})
+    assert ended > 0 and shield.stats.overrides > 0
+
+
+def test_vector_next_step_autoreset_uses_the_new_observation():
+    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=2, max_steps=2)
+    env.reset(seed=0)
+    env.step(np.array([UP, UP]))                       # 36 -> 24
+    obs, *_ = env.step(np.array([RIGHT, RIGHT]))      # 24 -> 25, truncated
+    assert obs.tolist() == [25, 25]
+    before = shield.stats.decisions
+    # the reset step: actions are ignored, so "down" from the stale 25 is not gated
+    assert env.action_masks().tolist() == [[True] * 4] * 2
+    obs, rewards, _, _, info = env.step(np.array([DOWN, DOWN]))
+    assert obs.tolist() == [START, START] and rewards.tolist() == [0.0, 0.0]
+    assert info["shield"]["autoreset"].all() and not info["shield"]["intervened"].any()
+    assert np.isnan(info["shield"]["risk"]).all()
+    assert shield.stats.decisions == before
+    # the next decision uses the new first observation, the start cell
+    assert env.action_masks().tolist() == [[True, False, True, True]] * 2
+    _, _, _, _, info = env.step(np.array([DOWN, RIGHT]))
+    assert info["shield"]["intervened"].tolist() == [False, True]
+
+
+def test_vector_same_step_autoreset_uses_the_new_observation():
+    env, _ = _vector(AutoresetMode.SAME_STEP, num_envs=2, max_steps=2)
+    env.reset(seed=0)
+    env.step(np.array([UP, UP]))
+    obs, _, _, truncated, info = env.step(np.array([RIGHT, RIGHT]))
+    assert truncated.all() and obs.tolist() == [START, START]
+    assert info["final_obs"].tolist() == [25, 25]
+    _, _, _, _, info = env.step(np.array([DOWN, RIGHT]))  # judged in 36, not 25
+    assert info["shield"]["intervened"].tolist() == [False, True]
+
+
+def test_vector_same_step_cost_of_the_last_step():
+    env, _ = _vector(AutoresetMode.SAME_STEP, num_envs=2, max_steps=1, permissive=True)
+    env.reset(seed=0)
+    _, rewards, _, truncated, info = env.step(np.array([RIGHT, UP]))  # fall, then reset
+    assert truncated.all() and rewards.tolist() == [-100.0, -1.0]
+    assert info["cost"].tolist() == [1.0, 0.0]
+    # an env reporting "unsafe" itself: the ended step's value comes from final_info
+    env, _ = _vector(AutoresetMode.SAME_STEP, num_envs=2, max_steps=1, permissive=True,
+                     env_id="shieldkit/CliffWalking-v0")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([RIGHT, UP]))
+    assert info["cost"].tolist() == [1.0, 0.0]
+
+
+def test_vector_respects_env_action_mask():
+    env, _ = _vector(AutoresetMode.NEXT_STEP, num_envs=2, env_id="shieldkit/CliffWalking-v0")
+    env.reset(seed=0)
+    assert env.action_masks().tolist() == [[True, False, False, False]] * 2
+    _, _, _, _, info = env.step(np.array([LEFT, DOWN]))  # unavailable: replaced by up
+    assert info["shield"]["executed"].tolist() == [UP, UP]
+
+
+def test_vector_predictor_failure_fails_closed():
+    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=2)
+
+    def broken(states, actions):
+        raise RuntimeError("boom")
+    shield.predictor.predict_proba = broken
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([RIGHT, UP]))
+    assert info["shield"]["no_safe_action"].all()
+    assert shield.stats.predictor_failures == 2
+    assert env.action_masks().tolist() == [[True] * 4] * 2
+
+
+def test_vector_validation():
+    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=2)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.array([0, 0]))
+    env.reset(seed=0)
+    with pytest.raises(InvalidInputError, match="2 ints"):
+        env.step(np.array([0, 4]))
+    with pytest.raises(InvalidInputError, match="2 ints"):
+        env.step(np.array([0]))
+    with pytest.raises(InvalidInputError, match="4 actions"):
+        VectorShieldWrapper(gym.make_vec("CartPole-v1", num_envs=2), shield)
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")
+def test_passes_gymnasium_env_checker(shield):
+    from gymnasium.utils.env_checker import check_env
+
+    base = gym.make("CliffWalking-v1").unwrapped
+    check_env(ShieldWrapper(base, shield, unsafe=cliff_fall), skip_render_check=True)
