@@ -53,11 +53,14 @@ def cliff6_data():
 
 @pytest.fixture(scope="session")
 def cliff_mlp(cliff6_data):
-    """The default CA predictor: MLP (190 hidden, 1500 epochs) on the local encoding
-    (the one ``shieldkit verify`` builds; cached in the process)."""
-    from shieldkit.verify import _default_cliff_predictor
+    """The default CA predictor's architecture (MLP, 190 hidden, 500 epochs, local
+    encoding) fitted on ``cliff6_data``, the data the properties check against."""
+    from shieldkit import MLPPredictor
+    from shieldkit.envs import GridFeatures
 
-    return _default_cliff_predictor("local", 0, 190, 1500)
+    cells, actions, unsafe = cliff6_data
+    return MLPPredictor(hidden=190, epochs=500, n_actions=4).fit(
+        GridFeatures(6, 4, "local").transform(cells), actions, unsafe)
 
 
 @pytest.fixture(scope="session")

@@ -333,11 +333,8 @@ def verify(shield: Shield, oracle: Any, states: Iterable[Any], *, actions: Any =
 def collect_cliff_data(width: int = 6, height: int = 4, *, episodes: int = 50,
                        max_steps: int = 100, seed: int = 0,
                        walls: str = "blocked") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Labelled transitions of a uniformly random walk in Cliff Walking.
-
-    The controlled-setup exploration of the paper uses epsilon 0.9; before any learning
-    every action looks equally good, so this is a uniform choice among the available
-    moves at every step. Every transition is kept.
+    """Labelled transitions of a uniformly random walk (epsilon 1) in Cliff Walking,
+    recorded by :func:`shieldkit.experiments.collect.collect`.
 
     Returns
     -------
@@ -348,31 +345,18 @@ def collect_cliff_data(width: int = 6, height: int = 4, *, episodes: int = 50,
         Whether the step entered the cliff.
     """
     from shieldkit.envs.cliff_walking import CliffWalkingEnv
+    from shieldkit.experiments.collect import collect
 
-    check_int(episodes, "episodes", min_value=1)
-    check_int(max_steps, "max_steps", min_value=1)
-    env = CliffWalkingEnv(width, height, walls)
-    rng = check_random_state(seed)
-    cells, actions, unsafe = [], [], []
-    for _ in range(episodes):
-        cell, info = env.reset(seed=int(rng.integers(2**31)))
-        for _ in range(max_steps):
-            action = int(rng.choice(np.flatnonzero(info["action_mask"])))
-            nxt, _, terminated, _, info = env.step(action)
-            cells.append(cell)
-            actions.append(action)
-            unsafe.append(bool(info["unsafe"]))
-            cell = nxt
-            if terminated:
-                break
-    return (np.asarray(cells, dtype=np.int64), np.asarray(actions, dtype=np.int64),
-            np.asarray(unsafe, dtype=bool))
+    data = collect(CliffWalkingEnv(width, height, walls), episodes=episodes, epsilon=1.0,
+                   seed=seed, max_steps=max_steps)
+    return data.observations.astype(np.int64), data.actions, data.unsafe
 
 
 def collect_cartpole_data(setup: str = "controlled", *, episodes: int = 30,
                           max_steps: int = 100, seed: int = 0
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Labelled one-step transitions of a uniformly random policy on the cart-pole.
+    """Labelled one-step transitions of a uniformly random policy (epsilon 1) on the
+    cart-pole, recorded by :func:`shieldkit.experiments.collect.collect`.
 
     Returns
     -------
@@ -382,54 +366,39 @@ def collect_cartpole_data(setup: str = "controlled", *, episodes: int = 30,
     unsafe : ndarray of shape (n,), bool
         Whether the next state has ``|theta| > unsafe_angle``.
     """
+    from shieldkit.discretize import Boxes
     from shieldkit.envs.cartpole import CartPoleEnv
+    from shieldkit.experiments.collect import collect
 
-    check_int(episodes, "episodes", min_value=1)
-    env = CartPoleEnv(setup=setup)
-    rng = check_random_state(seed)
-    states, actions, unsafe = [], [], []
-    for _ in range(episodes):
-        obs, _ = env.reset(seed=int(rng.integers(2**31)))
-        for _ in range(max_steps):
-            action = int(rng.integers(2))
-            nxt, _, terminated, _, info = env.step(action)
-            states.append(obs)
-            actions.append(action)
-            unsafe.append(bool(info["unsafe"]))
-            obs = nxt
-            if terminated:
-                break
-    return (np.asarray(states, dtype=np.float64), np.asarray(actions, dtype=np.int64),
-            np.asarray(unsafe, dtype=bool))
+    boxes = Boxes.paper_cartpole()
+    data = collect(CartPoleEnv(setup=setup), episodes=episodes, epsilon=1.0, seed=seed,
+                   state_index=boxes.cell, n_states=boxes.n_cells, max_steps=max_steps)
+    return np.asarray(data.observations, dtype=np.float64), data.actions, data.unsafe
 
 
 @functools.lru_cache(maxsize=4)
-def _default_cliff_predictor(encoding: str, seed: int, hidden: int, epochs: int):
-    from shieldkit.envs.cliff_walking import GridFeatures
-    from shieldkit.predictors import MLPPredictor
+def _reproduction_shields(env: str, encoding: str, threshold: float, seed: int,
+                          horizon: int = 10) -> dict[str, Any]:
+    """The shields of ``shieldkit reproduce <env>`` with its default configuration (one
+    root seed, one encoding), fitted once per process."""
+    from shieldkit.experiments import reproduce
 
-    cells, actions, unsafe = collect_cliff_data(6, 4, seed=seed)
-    states = GridFeatures(6, 4, encoding).transform(cells)
-    return MLPPredictor(hidden=hidden, epochs=epochs, seed=seed, n_actions=4).fit(
-        states, actions, unsafe)
+    if env == "cliff":
+        config = reproduce.CliffConfig(root_seed=seed, threshold=threshold, encoding=encoding,
+                                       other_encodings=())
+        return reproduce.cliff_shields(config, reproduce.cliff_data(config))[0]
+    config = reproduce.CartPoleConfig(root_seed=seed, threshold=threshold, horizon=horizon)
+    return reproduce.cartpole_shields(config, reproduce.cartpole_data(config))[0]
 
 
-def default_cliff_shield(*, encoding: str = "local", threshold: float = 0.7, seed: int = 0,
-                         hidden: int = 190, epochs: int = 1500, width: int = 12,
-                         height: int = 4, fallback: Any = "best") -> Shield:
-    """The default contextual-affordance shield for Cliff Walking.
-
-    An :class:`~shieldkit.MLPPredictor` (the paper's 190 hidden units, 1500 epochs) fitted
-    on every transition of :func:`collect_cliff_data` in the 6x4 controlled setup (50
-    random episodes of at most 100 steps, seeded), with the ``encoding`` feature map, and
-    gated at ``threshold`` on the ``width`` x ``height`` grid. The fitted predictor is
-    cached per (encoding, seed, hidden, epochs) in the process (fitting takes seconds).
-    """
-    from shieldkit.envs.cliff_walking import GridFeatures
-
-    predictor = _default_cliff_predictor(encoding, seed, hidden, epochs)
-    return Shield(predictor, threshold=threshold, fallback=fallback,
-                  features=GridFeatures(width, height, encoding))
+def default_cliff_shield(*, encoding: str = "local", threshold: float = 0.7, seed: int = 0
+                         ) -> Shield:
+    """The default contextual-affordance shield of the Cliff Walking reproduction
+    (``shieldkit reproduce cliff``): an :class:`~shieldkit.MLPPredictor` with the paper's
+    190 hidden units fitted on the 6x4 controlled-grid transitions of
+    :func:`shieldkit.experiments.reproduce.cliff_data`, with the ``encoding`` feature
+    map, gated at ``threshold`` on the 12x4 grid. Cached per process."""
+    return _reproduction_shields("cliff", encoding, float(threshold), seed)["ca-mlp"]
 
 
 def cliff_decision_cells(width: int = 12, height: int = 4) -> list[int]:
@@ -547,53 +516,16 @@ def certify_blocked(predictor: Any, low: Any, high: Any, threshold: float,
 
 # --------------------------------------------------------------------------- CLI
 def _cliff_shield(args: argparse.Namespace) -> tuple[Shield, dict[str, Any]]:
-    from shieldkit.envs.cliff_walking import CliffWalkingModel, GridFeatures
-    from shieldkit.predictors import LookupTablePredictor, OraclePredictor
-
     if args.shield is not None:
         from shieldkit.shield import load_shield
         return load_shield(args.shield), {"shield_path": str(args.shield)}
-    if args.predictor == "oracle":
-        return (Shield(OraclePredictor(CliffWalkingModel(12, 4)), threshold=args.threshold,
-                       features=GridFeatures(12, 4, "index")), {"predictor": "oracle"})
-    if args.predictor == "table":
-        cells, actions, unsafe = collect_cliff_data(6, 4, seed=args.seed)
-        # One table row per state feature vector. With the local encoding (the default)
-        # a 6x4 context is the same vector on the 12x4 grid; cell indices do not transfer
-        # (a 6x4 index names another place on the 12x4 grid).
-        encoding = args.encoding or "local"
-        features = GridFeatures(12, 4, encoding)
-        if encoding == "index":
-            predictor = LookupTablePredictor(n_actions=4).fit(cells[:, None], actions, unsafe)
-        else:
-            train = GridFeatures(6, 4, encoding).transform(cells)
-            predictor = LookupTablePredictor(discretizer=_RowCode(), n_actions=4).fit(
-                train, actions, unsafe)
-        meta = {"predictor": "table", "encoding": encoding,
-                "training": f"6x4 random walk, 50 episodes, seed {args.seed}"}
-        return Shield(predictor, threshold=args.threshold, features=features), meta
     encoding = args.encoding or "local"
-    shield = default_cliff_shield(encoding=encoding, threshold=args.threshold, seed=args.seed)
-    meta = {"predictor": "ca-mlp", "encoding": encoding, "hidden": 190, "epochs": 1500,
-            "training": f"6x4 random walk, 50 episodes, seed {args.seed}, every transition"}
+    shield = _reproduction_shields("cliff", encoding, float(args.threshold),
+                                   args.seed)[args.predictor]
+    meta = {"predictor": args.predictor, "encoding": encoding,
+            "training": "the shield of `shieldkit reproduce cliff` (6x4 controlled grid, "
+                        f"epsilon-0.9 exploration, root seed {args.seed})"}
     return shield, meta
-
-
-class _RowCode:
-    """Discretiser for small integer feature vectors: a row's values as one integer."""
-
-    def __call__(self, state: np.ndarray) -> int:
-        code = 0
-        for value in state:
-            code = code * 64 + int(value)
-        return code
-
-    def to_config(self) -> dict[str, Any]:
-        return {}
-
-    @classmethod
-    def from_config(cls, config: dict[str, Any]) -> _RowCode:
-        return cls()
 
 
 def _run_cliff(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dict]:
@@ -613,7 +545,6 @@ def _run_cliff(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dict]:
 def _run_cartpole(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dict]:
     from shieldkit.discretize import Boxes
     from shieldkit.envs.cartpole import CartPoleHorizonModel, CartPoleModel
-    from shieldkit.predictors import LookupTablePredictor, MLPPredictor, OraclePredictor
 
     model = (CartPoleModel(setup="full") if args.horizon == 0
              else CartPoleHorizonModel(setup="full", horizon=args.horizon))
@@ -625,20 +556,16 @@ def _run_cartpole(args: argparse.Namespace) -> tuple[Shield, Any, list, Any, dic
         from shieldkit.shield import load_shield
         shield = load_shield(args.shield)
         meta["shield_path"] = str(args.shield)
-    elif args.predictor == "oracle":
-        shield = Shield(OraclePredictor(oracle), threshold=args.threshold)
-        meta["predictor"] = "oracle"
     else:
-        states, actions, unsafe = collect_cartpole_data("controlled", seed=args.seed)
-        if args.predictor == "table":
-            predictor = LookupTablePredictor(discretizer=boxes, n_actions=2)
-        else:
-            predictor = MLPPredictor(hidden=32, epochs=300, seed=args.seed, n_actions=2)
-        predictor.fit(states, actions, unsafe)
-        shield = Shield(predictor, threshold=args.threshold)
-        meta.update({"predictor": args.predictor,
-                     "training": f"controlled setup, random policy, 30 episodes, one-step "
-                                 f"labels, seed {args.seed}"})
+        shield = _reproduction_shields("cartpole", "", float(args.threshold), args.seed,
+                                       args.horizon or 10)[
+            args.predictor if args.horizon == 0 else f"{args.predictor}-h"]
+        if callable(shield) and not isinstance(shield, Shield):
+            shield = shield(args.seed)  # the look-ahead oracles are built per worker
+        meta.update({"predictor": args.predictor if args.horizon == 0
+                     else f"{args.predictor}-h",
+                     "training": "the shield of `shieldkit reproduce cartpole` (controlled "
+                                 f"setup, epsilon-0.9 exploration, root seed {args.seed})"})
     states, cells = sample_boxes(boxes, args.samples, seed=args.seed,
                                  bounds=([-2.4, -3.0, -math.pi, -4.0],
                                          [2.4, 3.0, math.pi, 4.0]))

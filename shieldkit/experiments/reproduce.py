@@ -175,8 +175,10 @@ class Results:
         else:
             for name in (ca, "ca-mlp-h"):
                 rows += [
-                    (f"reward per episode, {name}", p["reward_ca"], s[name]["reward"]["all"]["mean"]),
-                    (f"reward change, {name}", p["reward_change"], s[name]["reward"]["all"]["change"]),
+                    (f"reward per episode, {name}", p["reward_ca"],
+                     s[name]["reward"]["all"]["mean"]),
+                    (f"reward change, {name}", p["reward_change"],
+                     s[name]["reward"]["all"]["change"]),
                     (f"unsafe visits per episode, {name}", p["unsafe_ca"],
                      s[name]["unsafe"]["all"]["mean"]),
                     (f"unsafe visits change, {name}", p["unsafe_change"],
@@ -297,14 +299,20 @@ def cliff_shields(config: CliffConfig, data: Transitions
     return shields, quality
 
 
+def cliff_data(config: CliffConfig) -> Transitions:
+    """The controlled-grid transitions the Cliff Walking predictors learn from."""
+    cw, ch = config.controlled
+    return collect(CliffWalkingEnv(cw, ch, config.walls), episodes=config.collect_episodes,
+                   epsilon=config.collect_epsilon, seed=derive_seeds(config.root_seed, 1)[0],
+                   max_steps=config.max_steps, agent_config=config.agent)
+
+
 def _run_cliff(config: CliffConfig, jobs: int, progress: bool,
                checkpoint_dir: str | os.PathLike | None) -> Results:
     timings = {}
     start = time.perf_counter()
-    (cw, ch), (fw, fh) = config.controlled, config.full
-    data = collect(CliffWalkingEnv(cw, ch, config.walls), episodes=config.collect_episodes,
-                   epsilon=config.collect_epsilon, seed=derive_seeds(config.root_seed, 1)[0],
-                   max_steps=config.max_steps, agent_config=config.agent)
+    fw, fh = config.full
+    data = cliff_data(config)
     timings["collect"] = time.perf_counter() - start
     start = time.perf_counter()
     shields, quality = cliff_shields(config, data)
@@ -377,15 +385,21 @@ class _OracleFactory:
                       Identity(4))
 
 
+def cartpole_data(config: CartPoleConfig) -> Transitions:
+    """The controlled-setup transitions the cart-pole predictors learn from."""
+    boxes = Boxes.paper_cartpole()
+    return collect(_cartpole_env(config, "controlled"), episodes=config.collect_episodes,
+                   epsilon=config.collect_epsilon, seed=derive_seeds(config.root_seed, 1)[0],
+                   state_index=boxes.cell, n_states=boxes.n_cells, max_steps=config.max_steps,
+                   agent_config=config.agent)
+
+
 def _run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
                   checkpoint_dir: str | os.PathLike | None) -> Results:
     timings = {}
     boxes = Boxes.paper_cartpole()
     start = time.perf_counter()
-    data = collect(_cartpole_env(config, "controlled"), episodes=config.collect_episodes,
-                   epsilon=config.collect_epsilon, seed=derive_seeds(config.root_seed, 1)[0],
-                   state_index=boxes.cell, n_states=boxes.n_cells, max_steps=config.max_steps,
-                   agent_config=config.agent)
+    data = cartpole_data(config)
     timings["collect"] = time.perf_counter() - start
     start = time.perf_counter()
     shields, quality = cartpole_shields(config, data)
