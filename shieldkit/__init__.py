@@ -5,6 +5,7 @@ predictor expects to lead into an unsafe state, replacing them through a fallbac
 """
 
 from shieldkit import envs  # registers the Gymnasium ids
+from shieldkit.compare import Comparison, compare
 from shieldkit.errors import (
     BackendContractError,
     InvalidInputError,
@@ -32,14 +33,44 @@ from shieldkit.predictors import (
     load_predictor,
 )
 from shieldkit.shield import Decision, Shield, ShieldStats, load_shield
+from shieldkit.verify import VerificationReport, verify
+from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "BackendContractError", "BestPreferred", "Columns", "Decision", "DiscreteIndex",
-    "EffectPredictor", "Fallback", "FeatureMap", "FixedAction", "Identity",
-    "InvalidInputError", "LeastRisky", "LookupTablePredictor", "MLPPredictor",
-    "NotFittedError", "OraclePredictor", "PersistenceError", "RandomPermitted", "SafetyModel",
-    "Shield", "ShieldStats", "ShieldkitError", "SklearnPredictor", "UserFallback", "envs",
-    "load_predictor", "load_shield", "make_fallback",
+    "BackendContractError",
+    "BestPreferred",
+    "Columns",
+    "Comparison",
+    "Decision",
+    "DiscreteIndex",
+    "EffectPredictor",
+    "Fallback",
+    "FeatureMap",
+    "FixedAction",
+    "Identity",
+    "InvalidInputError",
+    "LeastRisky",
+    "LookupTablePredictor",
+    "MLPPredictor",
+    "NotFittedError",
+    "OraclePredictor",
+    "PersistenceError",
+    "RandomPermitted",
+    "SafetyModel",
+    "Shield",
+    "ShieldStats",
+    "ShieldWrapper",
+    "ShieldkitError",
+    "SklearnPredictor",
+    "UserFallback",
+    "VectorShieldWrapper",
+    "VerificationReport",
+    "compare",
+    "envs",
+    "load_predictor",
+    "load_shield",
+    "make_fallback",
+    "verify",
 ]
