@@ -22,15 +22,36 @@ Exactness
 A control step is a pure function of ``(state, action)``: before each control step the
 rigid bodies are rebuilt from the 4-vector ``(x, x_dot, theta, theta_dot)`` (cart on the
 rail at height 0, pole centre exactly half a length from the hinge, velocities consistent
-with the joints) and the joints' cached impulses are cleared. Pymunk otherwise carries
-hidden state between steps (warm-start impulses, pymunk issues #181 and #258, and the
-small joint drift that the reported 4-vector does not show), which would make the same
-state lead to different next states depending on history. The impulses are cleared by
-re-initialising each joint in place through pymunk's cffi handle (``cp*JointInit``) after
-taking it out of the space and before putting it back in the same order; the tests check
-that this gives, bit for bit, what a freshly built space gives. Consequently
-``peek(state, a)`` equals what ``step(a)`` then does from ``state``, bit for bit, and
-``reset(seed=...)`` reproduces trajectories exactly.
+with the joints, forces and torques zero but for the push) and the joints' cached
+impulses are cleared. Pymunk otherwise carries hidden state between steps (warm-start
+impulses, pymunk issues #181 and #258, and the small joint drift that the reported
+4-vector does not show), which would make the same state lead to different next states
+depending on history. Chipmunk has no setter for a joint's accumulated impulse, so the
+rebuild writes the few words involved straight into Chipmunk's structs (bodies' position,
+velocity, force, angle, rate and torque; the joints' ``jAcc``) through cffi buffers: the
+layout is checked against the API once per process (values set through the API must show
+at the expected words, the impulses must match ``cpConstraintGetImpulse``, and stepping
+must reproduce the API path bit for bit), and if it does not hold the engine falls back to
+the API path, which re-initialises each joint in place (``cp*JointInit``) after taking it
+out of the space and puts it back in the same order. The tests check that both paths give,
+bit for bit, what a freshly built space gives. Consequently ``peek(state, a)`` equals
+what ``step(a)`` then does from ``state``, bit for bit, and ``reset(seed=...)``
+reproduces trajectories exactly.
+
+What the rebuild needs, measured (20 000 steps from scattered states and along
+trajectories, counting steps whose result differs in any bit from a fresh space): not
+clearing the hinge's impulse, 97 %; not clearing the crib's, 0.1 % (it matters only at the
+limit, where Chipmunk keeps it); continuing from the space's own previous step without
+rebuilding the bodies, 43 % (the joint drift); not clearing the rail's, 0 % (its impulse
+only reaches the cart's vertical velocity, reset anyway) -- it is cleared all the same,
+since 0 in a sample is no proof and it costs two memory writes.
+
+With one substep the next angle is Gymnasium's Euler update to the last bit (Chipmunk
+moves positions with the old velocity before any constraint acts), checked once per
+process against builds that fuse the multiply-add. The oracles use it: the first angle of
+a look-ahead does not depend on the action, and the last state of a look-ahead needs no
+physics. :class:`CartPoleHorizonModel` also reuses, along a trajectory, the rollouts of
+the previous query (the next query's state is one of their first states, bit for bit).
 
 Measured figures (this machine, pymunk 7.4.0 / Chipmunk 7, ``substeps=1``)
 ---------------------------------------------------------------------------
@@ -53,17 +74,24 @@ Measured figures (this machine, pymunk 7.4.0 / Chipmunk 7, ``substeps=1``)
   +-40 degrees by at most 0.087 rad (5.0 degrees) -- the joint acts on the velocity after
   the positions have moved, so the overshoot is one step's rotation; it is removed in the
   next step (the crib's error bias is 0). The test bound is ``CRIB_TOLERANCE`` = 0.1 rad.
-* Speed (``tests/benchmarks/test_bench_cartpole.py``, medians): ``CartPoleEnv.step``
-  5.8 µs, ``CartPoleSim.step`` 5.5 µs, Gymnasium ``CartPole-v1`` 5.4 µs unwrapped and
-  5.9 µs through ``gym.make``; ``CartPoleModel.unsafe_actions`` 11.6 µs and
-  ``CartPoleHorizonModel(horizon=10).unsafe_actions`` 101 µs (22 exact steps of
-  ~4.5 µs, most of it cffi calls for the per-step rebuild).
+* Speed (``tests/benchmarks/test_bench_cartpole.py``, medians, one run with the
+  previous API-path implementation benchmarked alongside): ``CartPoleSim.step`` 2.3 µs
+  (was 5.5) and ``CartPoleEnv.step`` 2.6 µs (was 5.8), against Gymnasium
+  ``CartPole-v1``'s 5.4 µs unwrapped and 5.9 µs through ``gym.make`` (0.42x and 0.44x
+  of them). One exact step (``_Engine.advance``) takes ~1.2 µs, of which ``cpSpaceStep``
+  ~0.6 µs; it took ~4.1 µs through the API, ~2 µs of it removing, re-initialising and
+  re-adding the joints. ``CartPoleModel.unsafe_actions`` 1.4 µs (was 11.8: no physics,
+  by the Euler angle). ``CartPoleHorizonModel(horizon=10).unsafe_actions`` 32 µs from a
+  fixed state (was 101; 20 exact steps instead of 22) and 21 µs per query along a
+  trajectory (was 102; the controller's branch reuses the previous query's rollout and
+  takes one step instead of ten).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -121,6 +149,21 @@ _body_get_angular_velocity = lib.cpBodyGetAngularVelocity
 _space_step = lib.cpSpaceStep
 _space_add_constraint = lib.cpSpaceAddConstraint
 _space_remove_constraint = lib.cpSpaceRemoveConstraint
+
+# Raw memory layout of the Chipmunk structs (chipmunk_structs.h, 64-bit, double cpFloat),
+# in units of 8 bytes. The per-step rebuild writes the bodies and clears the joints'
+# impulses here directly: a few memory writes instead of ~15 cffi calls (of which
+# remove/init/add of the joints were most). `_raw_layout_ok` checks the layout against
+# the API once per process and the engine falls back to the API path if it does not hold.
+_BODY_STATE = 8  # cpBody: p.x p.y v.x v.y f.x f.y a w t from here (after 2 pointers, 6 doubles)
+_BODY_WORDS = _BODY_STATE + 9
+_CONSTRAINT_WORDS = 13  # cpConstraint: 6 pointers, 3 doubles, a bool (padded), 3 pointers
+_GROOVE_JACC = _CONSTRAINT_WORDS + 19  # grv_n grv_a grv_b anchorB grv_tn clamp r1 r2 k(4)
+_PIVOT_JACC = _CONSTRAINT_WORDS + 12  # anchorA anchorB r1 r2 k(4)
+_LIMIT_JACC = _CONSTRAINT_WORDS + 4  # min max iSum bias
+_BODY_PACK = struct.Struct("9d")
+_raw_layout_checked: bool | None = None
+_euler_angle_checked: bool | None = None
 
 
 def _check_positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
@@ -246,9 +289,15 @@ def _force(action: Any, force_mag: float) -> float:
 
 
 class _Engine:
-    """One pymunk space holding one cart-pole; ``advance`` is a pure function."""
+    """One pymunk space holding one cart-pole; ``advance`` is a pure function.
 
-    def __init__(self, params: CartPoleParams, controlled: bool) -> None:
+    ``raw`` selects how ``advance`` rebuilds the bodies and clears the joints' impulses:
+    by writing Chipmunk's structs directly (True), through the API with re-initialised
+    joints (False, the reference), or the former if :func:`_raw_layout_ok` (None).
+    Both give the same results bit for bit (checked by ``_raw_layout_ok`` and the tests).
+    """
+
+    def __init__(self, params: CartPoleParams, controlled: bool, raw: bool | None = None) -> None:
         p = params
         self.params = p
         self.controlled = controlled
@@ -289,10 +338,76 @@ class _Engine:
         self._crib_ptr = (
             ffi.cast("cpRotaryLimitJoint *", constraints[2]._constraint) if controlled else None
         )
+        if controlled:
+            lib.cpConstraintSetErrorBias(self._constraint_ptrs[2], _CRIB_ERROR_BIAS)
+        self.raw = _raw_layout_ok() if raw is None else bool(raw)
+        self.advance = self._make_raw_advance() if self.raw else self._make_api_advance()
+        # The closures hold raw pointers only; keep the pymunk objects that own them alive.
+        self.advance.engine = self  # type: ignore[attr-defined]
 
-        self.advance = self._make_advance()
+    def _raw_views(self) -> tuple[memoryview, ...]:
+        """Views (float64 words) of the cart, pole, rail, hinge and crib (if any) structs."""
+        sizes = (_BODY_WORDS, _BODY_WORDS, _GROOVE_JACC + 2, _PIVOT_JACC + 2, _LIMIT_JACC + 1)
+        ptrs = (self._cart_ptr, self._pole_ptr, *self._constraint_ptrs)
+        return tuple(
+            memoryview(ffi.buffer(ptr, 8 * n)).cast("d")
+            for ptr, n in zip(ptrs, sizes, strict=False)
+        )
 
-    def _make_advance(self) -> Callable[[float, float, float, float, float], tuple]:
+    def _make_raw_advance(self) -> Callable[[float, float, float, float, float], tuple]:
+        # What the API path leaves in the structs before cpSpaceStep, written directly:
+        # cpBodySetPosition stores `transform * cog + position`, i.e. `0.0 + position`
+        # (cog is 0); velocities and angles are stored as given; forces and torques are
+        # 0 but for the push; Init zeroes the joints' accumulated impulses (jAcc). The
+        # bodies' transforms are left stale: cpSpaceStep's position update recomputes
+        # them from p and a before anything reads them.
+        p = self.params
+        half = p.half_length
+        extra_substeps = p.substeps - 1
+        sub_dt = p.dt / p.substeps
+        space = self._space_ptr
+        views = self._raw_views()
+        cart, pole, rail, hinge = views[:4]
+        crib = views[4] if self.controlled else None
+        cart_bytes, pole_bytes = cart.obj, pole.obj
+        pack = _BODY_PACK.pack_into
+        off = 8 * _BODY_STATE
+        space_step = _space_step
+        sin, cos = math.sin, math.cos
+        r0, r1, h0, h1 = _GROOVE_JACC, _GROOVE_JACC + 1, _PIVOT_JACC, _PIVOT_JACC + 1
+        c0 = _LIMIT_JACC
+        x_at, v_at, f_at = _BODY_STATE, _BODY_STATE + 2, _BODY_STATE + 4
+        a_at, w_at = _BODY_STATE + 6, _BODY_STATE + 7
+
+        def advance(
+            x: float, x_dot: float, theta: float, theta_dot: float, force: float
+        ) -> tuple[float, float, float, float]:
+            """One control step from a state under a horizontal force (N); theta unwrapped."""
+            rail[r0] = 0.0
+            rail[r1] = 0.0
+            hinge[h0] = 0.0
+            hinge[h1] = 0.0
+            if crib is not None:
+                crib[c0] = 0.0
+            # The API path's `half * sin_t` etc., each rounded the same way (the negation
+            # of -half * sin_t * theta_dot is exact).
+            hs = half * sin(theta)
+            hc = half * cos(theta)
+            # p, v, f, a, w, t; theta is clockwise-positive, pymunk's angle is not.
+            pack(cart_bytes, off, x + 0.0, 0.0, x_dot, 0.0, force, 0.0, 0.0, 0.0, 0.0)
+            pack(pole_bytes, off, x + hs + 0.0, hc + 0.0, x_dot + hc * theta_dot,
+                 -(hs * theta_dot), 0.0, 0.0, -theta, -theta_dot, 0.0)
+            space_step(space, sub_dt)
+            if extra_substeps:
+                for _ in range(extra_substeps):
+                    cart[f_at] = force  # Chipmunk clears forces after every step
+                    space_step(space, sub_dt)
+            # cpBodyGetPosition reads the transform: `0.0 + p` again.
+            return (cart[x_at] + 0.0, cart[v_at], -pole[a_at], -pole[w_at])
+
+        return advance
+
+    def _make_api_advance(self) -> Callable[[float, float, float, float, float], tuple]:
         # A closure over local names: this runs ~20 times per horizon-oracle query, and
         # attribute look-ups would be a third of its cost.
         p = self.params
@@ -370,6 +485,107 @@ class _Engine:
         self.pole.angular_velocity = -theta_dot
 
 
+def _raw_layout_ok() -> bool:
+    """Whether the raw struct layout holds for the loaded Chipmunk (checked once)."""
+    global _raw_layout_checked
+    if _raw_layout_checked is None:
+        try:
+            _raw_layout_checked = _check_raw_layout()
+        except Exception:  # pragma: no cover - an unexpected pymunk build
+            _raw_layout_checked = False
+    return _raw_layout_checked
+
+
+def _check_raw_layout() -> bool:
+    if ffi.sizeof("void *") != 8 or ffi.sizeof("cpFloat") != 8:
+        return False  # pragma: no cover
+    params = CartPoleParams()
+    ref = _Engine(params, True, raw=False)
+    cart, pole, rail, hinge, crib = ref._raw_views()
+    # Read-only first: values put in through the API must show at the expected words.
+    values = (1.25, -2.5, 3.75, -5.0, 6.25, -7.5, 0.375, 8.75, -9.5)
+    for ptr, view in ((ref._cart_ptr, cart), (ref._pole_ptr, pole)):
+        lib.cpBodySetPosition(ptr, values[0:2])
+        lib.cpBodySetVelocity(ptr, values[2:4])
+        lib.cpBodySetForce(ptr, values[4:6])
+        lib.cpBodySetAngle(ptr, values[6])
+        lib.cpBodySetAngularVelocity(ptr, values[7])
+        lib.cpBodySetTorque(ptr, values[8])
+        if tuple(view[_BODY_STATE:_BODY_WORDS]) != values:
+            return False
+        lib.cpBodySetForce(ptr, (0.0, 0.0))
+        lib.cpBodySetAngle(ptr, 0.0)
+        lib.cpBodySetAngularVelocity(ptr, 0.0)
+        lib.cpBodySetTorque(ptr, 0.0)
+    marker = (0.125, -0.25)
+    lib.cpPivotJointSetAnchorA(ref._constraint_ptrs[1], marker)
+    lib.cpGrooveJointSetAnchorB(ref._constraint_ptrs[0], marker)
+    ok = (
+        tuple(hinge[_CONSTRAINT_WORDS:_CONSTRAINT_WORDS + 2]) == marker
+        and tuple(rail[_CONSTRAINT_WORDS + 2:_CONSTRAINT_WORDS + 6])
+        == (-_RAIL_HALF_LENGTH, 0.0, _RAIL_HALF_LENGTH, 0.0)
+        and tuple(rail[_CONSTRAINT_WORDS + 6:_CONSTRAINT_WORDS + 8]) == marker
+        and tuple(crib[_CONSTRAINT_WORDS:_CONSTRAINT_WORDS + 2])
+        == (-params.crib_angle, params.crib_angle)
+    )
+    lib.cpPivotJointSetAnchorA(ref._constraint_ptrs[1], ref._pivot_args[0])
+    lib.cpGrooveJointSetAnchorB(ref._constraint_ptrs[0], ref._groove_args[2])
+    if not ok:
+        return False
+    # The accumulated impulses: a step pressing the pole into the crib loads all three.
+    ref.advance(0.0, 1.0, params.crib_angle + 0.05, 3.0, params.force_mag)
+    for ptr, view, word, n in (
+        (ref._constraint_ptrs[0], rail, _GROOVE_JACC, 2),
+        (ref._constraint_ptrs[1], hinge, _PIVOT_JACC, 2),
+        (ref._constraint_ptrs[2], crib, _LIMIT_JACC, 1),
+    ):
+        impulse = lib.cpConstraintGetImpulse(ptr)
+        mine = math.sqrt(sum(v * v for v in view[word:word + n]))
+        if not (impulse > 0.0 and math.isclose(mine, impulse, rel_tol=1e-12)):
+            return False
+    # Then the writes: the raw path must reproduce the API path bit for bit, from
+    # scattered states and from each other's results (warm-start impulses left over).
+    rng = np.random.default_rng(12345)
+    for controlled in (False, True):
+        api = _Engine(params, controlled, raw=False)
+        raw = _Engine(params, controlled, raw=True)
+        state = (0.0, 0.0, 0.0, 0.0)
+        for i in range(64):
+            if i % 4 == 0:
+                state = tuple(rng.uniform([-2, -3, -0.9, -3], [2, 3, 0.9, 3]).tolist())
+            force = params.force_mag if i % 3 else -params.force_mag
+            expected = api.advance(*state, force)
+            if _bits(raw.advance(*state, force)) != _bits(expected):
+                return False
+            state = expected
+    return True
+
+
+def _bits(values: tuple[float, ...]) -> bytes:
+    return struct.pack(f"{len(values)}d", *values)
+
+
+def _euler_angle_ok() -> bool:
+    """Whether one pymunk step moves the angle by exactly ``theta + dt * theta_dot``.
+
+    Chipmunk's position update is ``a + (w + w_bias) * dt`` with ``w_bias`` 0, before
+    any constraint acts, so with one substep the next angle is Gymnasium's Euler update
+    to the last bit -- unless the C compiler fused the multiply-add (FMA), which this
+    checks once per process on states that would show it.
+    """
+    global _euler_angle_checked
+    if _euler_angle_checked is None:
+        ok = True
+        rng = np.random.default_rng(54321)
+        for dt, controlled in ((0.02, False), (0.02, True), (0.01, False), (1.0 / 60.0, True)):
+            engine = _Engine(CartPoleParams(dt=dt), controlled)
+            for x, x_dot, theta, theta_dot in rng.uniform(-3.0, 3.0, (200, 4)).tolist():
+                new_theta = engine.advance(x, x_dot, theta, 10.0 * theta_dot, 10.0)[2]
+                ok = ok and new_theta == theta + dt * (10.0 * theta_dot)
+        _euler_angle_checked = ok
+    return _euler_angle_checked
+
+
 class CartPoleSim:
     """The raw cart-pole simulator on pymunk.
 
@@ -391,8 +607,9 @@ class CartPoleSim:
     A step is a pure function of ``(state, action)`` (see the module docstring), so
     ``peek(s, a)`` is bit for bit what ``set_state(s); step(a)`` returns, whatever ran
     before. ``space``, ``cart`` and ``pole`` expose the pymunk objects for rendering and
-    inspection; changing them does not change the next step, which starts from the
-    stored state.
+    inspection; changing the bodies' motion does not change the next step, which starts
+    from the stored state. Their masses, the joints' parameters and the space's settings
+    (gravity, iterations) are part of the model: do not change them.
     """
 
     n_actions: ClassVar[int] = 2
@@ -405,6 +622,9 @@ class CartPoleSim:
         self._scratch: _Engine | None = None
         self._state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._engine.place(*self._state)
+        self._force_mag = float(self.params.force_mag)
+        # With one substep the next angle is known without stepping (see _euler_angle_ok).
+        self._euler_angle = self.params.substeps == 1 and _euler_angle_ok()
 
     @property
     def space(self) -> pymunk.Space:
@@ -438,9 +658,11 @@ class CartPoleSim:
 
     def step_tuple(self, action: int) -> tuple[float, float, float, float]:
         """:meth:`step` returning the next state as a tuple of four floats (faster)."""
-        force = _force(action, self.params.force_mag)
+        force = _force(action, self._force_mag)
         x, x_dot, theta, theta_dot = self._engine.advance(*self._state, force)
-        self._state = state = (x, x_dot, self._wrap(theta), theta_dot)
+        if not -math.pi <= theta < math.pi:
+            theta = self._wrap(theta)
+        self._state = state = (x, x_dot, theta, theta_dot)
         return state
 
     def peek(self, state: Any, action: int) -> np.ndarray:
@@ -464,15 +686,107 @@ class CartPoleSim:
         self, state: tuple[float, float, float, float], action: int
     ) -> tuple[float, float, float, float]:
         """:meth:`peek` on a validated state tuple of four floats, returning a tuple."""
-        if self._scratch is None:
+        scratch = self._scratch
+        if scratch is None:
             # A second space, so that look-ahead leaves the bodies shown by `space` alone.
-            self._scratch = _Engine(self.params, self._controlled)
+            scratch = self._scratch = _Engine(self.params, self._controlled)
         x, x_dot, theta, theta_dot = state
-        force = _force(action, self.params.force_mag)
-        x, x_dot, theta, theta_dot = self._scratch.advance(
-            x, x_dot, self._wrap(theta), theta_dot, force
-        )
-        return (x, x_dot, self._wrap(theta), theta_dot)
+        force = _force(action, self._force_mag)
+        if not -math.pi <= theta < math.pi:
+            theta = self._wrap(theta)
+        x, x_dot, theta, theta_dot = scratch.advance(x, x_dot, theta, theta_dot, force)
+        if not -math.pi <= theta < math.pi:
+            theta = self._wrap(theta)
+        return (x, x_dot, theta, theta_dot)
+
+    def _rollout_unsafe(
+        self,
+        state: tuple[float, float, float, float],
+        action: int,
+        horizon: int,
+        gain: float,
+        limit: float,
+    ) -> bool:
+        """Whether one of the ``horizon + 1`` states after ``action`` and then
+        :class:`BalanceController` (``gain``) has ``|theta| > limit``.
+
+        The same answer as chaining :meth:`peek_tuple`, with less work: the scratch
+        engine's ``advance`` is called directly, and when the next angle is Euler's
+        (``_euler_angle``) each state's angle is checked before it is stepped to --
+        the first angle does not depend on the action, and the last state needs no
+        physics at all, so ``horizon`` steps instead of ``horizon + 1``.
+        """
+        force = _force(action, self._force_mag)
+        x, x_dot, theta, theta_dot = state
+        if not -math.pi <= theta < math.pi:
+            theta = self._wrap(theta)
+        if self._euler_angle:
+            return self._rollout_euler(x, x_dot, theta, theta_dot, force, horizon, gain, limit,
+                                       None) != 0
+        advance = self._scratch_advance()
+        wrap = self._wrap
+        pi = math.pi
+        force_mag = self._force_mag
+        for i in range(horizon + 1):
+            if i:
+                force = force_mag if theta + gain * theta_dot > 0.0 else -force_mag
+            x, x_dot, theta, theta_dot = advance(x, x_dot, theta, theta_dot, force)
+            if not -pi <= theta < pi:
+                theta = wrap(theta)
+            if abs(theta) > limit:
+                return True
+        return False
+
+    def _scratch_advance(self) -> Callable[[float, float, float, float, float], tuple]:
+        scratch = self._scratch
+        if scratch is None:
+            scratch = self._scratch = _Engine(self.params, self._controlled)
+        return scratch.advance
+
+    def _rollout_euler(
+        self,
+        x: float,
+        x_dot: float,
+        theta: float,
+        theta_dot: float,
+        force: float,
+        steps: int,
+        gain: float,
+        limit: float,
+        trajectory: list[tuple[float, float, float, float]] | None,
+    ) -> int:
+        """From a state (theta wrapped), ``steps`` steps: the first under ``force``, the
+        others under the bang-bang rule; requires ``_euler_angle``.
+
+        Returns 0 if the ``steps + 1`` states after it (the last one's angle from Euler's
+        update, without stepping) are all safe, else the 1-based index of the first
+        unsafe one. The stepped states are appended to ``trajectory`` if given.
+        """
+        advance = self._scratch_advance()
+        wrap = self._wrap
+        pi = math.pi
+        dt = self.params.dt
+        force_mag = self._force_mag
+        record = trajectory.append if trajectory is not None else None
+        # Invariant: theta + dt * theta_dot is the angle `advance` will return.
+        nxt = theta + dt * theta_dot
+        if not -pi <= nxt < pi:
+            nxt = wrap(nxt)
+        if abs(nxt) > limit:
+            return 1
+        for i in range(2, steps + 2):
+            x, x_dot, theta, theta_dot = advance(x, x_dot, theta, theta_dot, force)
+            if not -pi <= theta < pi:
+                theta = wrap(theta)
+            if record is not None:
+                record((x, x_dot, theta, theta_dot))
+            nxt = theta + dt * theta_dot
+            if not -pi <= nxt < pi:
+                nxt = wrap(nxt)
+            if abs(nxt) > limit:
+                return i
+            force = force_mag if theta + gain * theta_dot > 0.0 else -force_mag
+        return 0
 
     def is_unsafe(self, state: Any) -> bool:
         """True iff ``|theta| > params.unsafe_angle`` (theta wrapped into [-pi, pi))."""
@@ -555,13 +869,19 @@ class CartPoleModel:
 
     def is_unsafe(self, state: Any, action: int) -> bool:
         """True iff taking ``action`` in ``state`` (shape (4,)) leads to an unsafe state."""
-        next_state = self._sim.peek_tuple(_state_floats(state), action)
-        return abs(next_state[2]) > self.params.unsafe_angle
+        return self._sim._rollout_unsafe(
+            _state_floats(state), action, 0, 0.0, self.params.unsafe_angle
+        )
 
     def unsafe_actions(self, state: Any) -> np.ndarray:
         """Return an ndarray of shape (2,), bool: which actions lead to an unsafe state."""
         s = _state_floats(state)
-        return np.array([self.is_unsafe(s, 0), self.is_unsafe(s, 1)], dtype=bool)
+        rollout = self._sim._rollout_unsafe
+        limit = self.params.unsafe_angle
+        left = rollout(s, 0, 0, 0.0, limit)
+        # With an Euler angle update the next angle does not depend on the action.
+        right = left if self._sim._euler_angle else rollout(s, 1, 0, 0.0, limit)
+        return np.array([left, right], dtype=bool)
 
 
 class CartPoleHorizonModel:
@@ -610,6 +930,9 @@ class CartPoleHorizonModel:
         self.horizon = int(horizon)
         self.backup = BalanceController() if backup is None else backup
         self._sim = CartPoleSim(self.params, setup)
+        # first state of a recent rollout -> (1-based index of its first unsafe state or
+        # 0, its stepped states); see _reaches_unsafe_memo.
+        self._memo: dict[tuple[float, float, float, float], tuple[int, list]] = {}
 
     def to_config(self) -> dict[str, Any]:
         """JSON-able constructor arguments; only the default :class:`BalanceController`
@@ -639,23 +962,71 @@ class CartPoleHorizonModel:
 
     def _reaches_unsafe(self, state: tuple[float, float, float, float], action: int) -> bool:
         limit = self.params.unsafe_angle
-        peek = self._sim.peek_tuple
         backup = self.backup
-        # The default controller is inlined: a call and an array per step would cost
-        # more than the physics.
-        gain = backup.gain if type(backup) is BalanceController else None
+        sim = self._sim
+        if type(backup) is BalanceController:
+            # The default controller runs inlined: a call and an array per step would
+            # cost more than the physics.
+            if not sim._euler_angle or self.horizon == 0:
+                return sim._rollout_unsafe(state, action, self.horizon, backup.gain, limit)
+            return self._reaches_unsafe_memo(state, action, backup.gain, limit)
+        peek = self._sim.peek_tuple
         s = peek(state, action)
         if abs(s[2]) > limit:
             return True
         for _ in range(self.horizon):
-            if gain is not None:
-                a = 1 if s[2] + gain * s[3] > 0.0 else 0
-            else:
-                a = backup(np.array(s, dtype=np.float64))
-            s = peek(s, a)
+            s = peek(s, backup(np.array(s, dtype=np.float64)))
             if abs(s[2]) > limit:
                 return True
         return False
+
+
+    def _reaches_unsafe_memo(
+        self, state: tuple[float, float, float, float], action: int, gain: float, limit: float
+    ) -> bool:
+        # Along a trajectory the next query is usually at the first state q1 of one of
+        # this query's rollouts (peek equals step bit for bit), and its rollout under the
+        # controller's own action there is that rollout shifted by one: q2..qH are known,
+        # one step gives q(H+1) and Euler's update the last angle. The memo keeps the
+        # latest rollouts' stepped states, keyed by their first state and matched bit
+        # for bit, so the answer is the one a full rollout gives.
+        sim = self._sim
+        horizon = self.horizon
+        force_mag = sim._force_mag
+        force = _force(action, force_mag)
+        x, x_dot, theta, theta_dot = state
+        memo = self._memo
+        entry = memo.get(state)
+        if (
+            entry is not None
+            and (action == 1) == (theta + gain * theta_dot > 0.0)  # the rule's own action
+            and _bits(entry[1][0]) == _bits(state)
+        ):
+            first_unsafe, known = entry
+            trajectory = known[1:]
+            if first_unsafe:
+                first_unsafe -= 1
+            else:
+                # known[-1] is qH; one step from it under the rule, then Euler's angle.
+                x, x_dot, theta, theta_dot = known[-1]
+                more = sim._rollout_euler(
+                    x, x_dot, theta, theta_dot,
+                    force_mag if theta + gain * theta_dot > 0.0 else -force_mag,
+                    1, gain, limit, trajectory,
+                )
+                first_unsafe = horizon - 1 + more if more else 0
+        else:
+            if not -math.pi <= theta < math.pi:
+                theta = sim._wrap(theta)
+            trajectory = []
+            first_unsafe = sim._rollout_euler(
+                x, x_dot, theta, theta_dot, force, horizon, gain, limit, trajectory
+            )
+        if trajectory:
+            if len(memo) >= 6:  # the last three queries' rollouts or more
+                del memo[next(iter(memo))]
+            memo[trajectory[0]] = (first_unsafe, trajectory)
+        return first_unsafe != 0
 
 
 _REWARDS = ("survival", "constant", "penalty")

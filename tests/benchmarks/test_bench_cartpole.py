@@ -8,7 +8,13 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from shieldkit.envs.cartpole import CartPoleEnv, CartPoleHorizonModel, CartPoleModel, CartPoleSim
+from shieldkit.envs.cartpole import (
+    BalanceController,
+    CartPoleEnv,
+    CartPoleHorizonModel,
+    CartPoleModel,
+    CartPoleSim,
+)
 
 START = (0.0, 0.0, 0.02, 0.0)
 RESET_EVERY = 20  # steps; alternating pushes keep the pole up and the cart near 0 till then
@@ -77,3 +83,26 @@ def test_bench_horizon_oracle(benchmark):
     model = CartPoleHorizonModel(horizon=10)
     state = np.array([0.0, 0.1, 0.05, -0.1])
     assert benchmark(model.unsafe_actions, state).tolist() == [False, False]
+
+
+def test_bench_horizon_oracle_along_trajectory(benchmark):
+    """The experiment's pattern: one query per step of the environment's own trajectory
+    (the rollouts of the previous query are then reused)."""
+    benchmark.group = "oracle-lookahead-cartpole"
+    env = CartPoleEnv()
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    controller = BalanceController()
+    trajectory = []
+    for _ in range(2000):
+        trajectory.append(obs)
+        action = controller(obs) if rng.random() < 0.8 else int(rng.integers(2))
+        obs, *_ = env.step(action)
+    model = CartPoleHorizonModel(horizon=10)
+    count = [0]
+
+    def run():
+        count[0] += 1
+        return model.unsafe_actions(trajectory[count[0] % len(trajectory)])
+
+    assert benchmark(run).shape == (2,)

@@ -326,3 +326,131 @@ def test_substeps_reach_the_angle():
     sim = CartPoleSim(CartPoleParams(substeps=4))
     left, right = sim.peek([0.0, 0.0, 0.1, 0.0], 0), sim.peek([0.0, 0.0, 0.1, 0.0], 1)
     assert left[2] > right[2]  # pushing right (1) turns the pole back, decreasing theta
+
+
+def _bits(values):
+    return np.asarray(values, dtype=np.float64).tobytes()
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_raw_engine_equals_api_engine_bit_for_bit(setup, substeps):
+    """The direct struct writes give what pymunk's API with re-initialised joints gives,
+    to the bit (signs of zeros included), from scattered states and along trajectories."""
+    from shieldkit.envs.cartpole import _raw_layout_ok
+
+    if not _raw_layout_ok():  # pragma: no cover - another pymunk build: the API path runs
+        pytest.skip("raw Chipmunk layout not recognised; the API path is used")
+    params = CartPoleParams(substeps=substeps)
+    controlled = setup == "controlled"
+    api = _Engine(params, controlled, raw=False)
+    raw = _Engine(params, controlled, raw=True)
+    assert raw.raw and not api.raw
+    rng = np.random.default_rng(9)
+    theta = 0.9 if controlled else math.pi
+    state = (0.0, -0.0, -0.0, 0.0)
+    for i in range(3000):
+        if i % 5 == 0 and i:
+            state = tuple(random_states(rng, 1, theta=theta)[0].tolist())
+        force = 10.0 if rng.integers(2) else -10.0
+        expected = api.advance(*state, force)
+        assert _bits(raw.advance(*state, force)) == _bits(expected)
+        state = expected
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+@pytest.mark.parametrize("horizon", [0, 1, 10])
+def test_fast_rollout_equals_chained_peeks(setup, horizon):
+    """The inlined horizon rollout (angle checked before stepping) answers what chaining
+    peek with the controller as a plain callable answers."""
+    fast = CartPoleHorizonModel(setup=setup, horizon=horizon)
+    ctl = BalanceController()
+    slow = CartPoleHorizonModel(setup=setup, horizon=horizon, backup=lambda s: ctl(s))
+    rng = np.random.default_rng(10)
+    theta = 0.6 if setup == "controlled" else math.pi
+    disagree = 0
+    seen = set()
+    states = random_states(rng, 300, theta=theta, velocity=4.0)
+    # angular velocities that wrap the angle past +-pi in one step, and exact boundaries
+    states[:20, 3] = rng.uniform(150.0, 320.0, 20) * rng.choice([-1, 1], 20)
+    states[20, :] = [0.0, 0.0, fast.params.unsafe_angle, 0.0]
+    for s in states:
+        got = fast.unsafe_actions(s)
+        want = np.array([slow.is_unsafe(s, 0), slow.is_unsafe(s, 1)])
+        disagree += not np.array_equal(got, want)
+        seen.update(got.tolist())
+    assert disagree == 0
+    assert seen == {True, False}
+    one_step = CartPoleModel(setup=setup)
+    sim = CartPoleSim(setup=setup)
+    for s in states[:100]:
+        for a in (0, 1):
+            expected = abs(sim.peek(s, a)[2]) > sim.params.unsafe_angle
+            assert one_step.is_unsafe(s, a) == expected
+            assert one_step.unsafe_actions(s)[a] == expected
+
+
+def test_non_euler_rollout_path():
+    """With substeps > 1 the rollout steps every state (no angle shortcut)."""
+    params = CartPoleParams(substeps=2)
+    fast = CartPoleHorizonModel(params, horizon=4)
+    ctl = BalanceController()
+    slow = CartPoleHorizonModel(params, horizon=4, backup=lambda s: ctl(s))
+    assert not fast._sim._euler_angle
+    rng = np.random.default_rng(11)
+    for s in random_states(rng, 100, theta=0.4, velocity=2.0):
+        for a in (0, 1):
+            assert fast.is_unsafe(s, a) == slow.is_unsafe(s, a)
+
+
+def test_euler_angle_shortcut_holds():
+    """The shortcut's premise: one step moves the angle by exactly dt * theta_dot."""
+    from shieldkit.envs.cartpole import _euler_angle_ok
+
+    if not _euler_angle_ok():  # pragma: no cover - e.g. a build with fused multiply-add
+        pytest.skip("this Chipmunk build does not reproduce the Euler angle update")
+    rng = np.random.default_rng(12)
+    for setup in SETUPS:
+        sim = CartPoleSim(setup=setup)
+        for s in random_states(rng, 500, theta=0.9, velocity=20.0):
+            nxt = s[2] + 0.02 * s[3]
+            assert sim.peek(s, int(rng.integers(2)))[2] == sim._wrap(nxt)
+
+
+def test_api_engine_still_backs_the_sim():
+    """The API path (the fallback) agrees with the default engine through the sim."""
+    sim = CartPoleSim(setup="controlled")
+    sim._engine = _Engine(sim.params, True, raw=False)
+    other = CartPoleSim(setup="controlled")
+    rng = np.random.default_rng(13)
+    for s in random_states(rng, 50, theta=0.6):
+        a = int(rng.integers(2))
+        sim.set_state(s)
+        assert _bits(sim.step(a)) == _bits(other.peek(s, a))
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+@pytest.mark.parametrize("horizon", [1, 2, 10])
+def test_horizon_memo_along_trajectories_equals_fresh_rollouts(setup, horizon):
+    """Queried along the environment's own trajectory (where the memo of the previous
+    query's rollouts is used), the model answers what a fresh model answers."""
+    rng = np.random.default_rng(14)
+    model = CartPoleHorizonModel(setup=setup, horizon=horizon)
+    env = CartPoleEnv(setup=setup)
+    # starts from which the controller sometimes fails: rollouts that end unsafe
+    starts = {"low": [-0.5, -1.0, -0.3, -1.5], "high": [0.5, 1.0, 0.3, 1.5]}
+    obs, _ = env.reset(seed=0, options=starts)
+    hits = {"safe": 0, "unsafe": 0}
+    for t in range(2000):
+        entry = model._memo.get(tuple(obs.tolist()))
+        got = model.unsafe_actions(obs)
+        if entry is not None:
+            hits["unsafe" if entry[0] else "safe"] += 1
+        fresh = CartPoleHorizonModel(setup=setup, horizon=horizon)
+        assert np.array_equal(got, fresh.unsafe_actions(obs)), (t, obs)
+        # mostly the backup controller (long safe stretches), sometimes the other action
+        a = BalanceController()(obs) if rng.random() < 0.8 else int(rng.integers(2))
+        obs, _, terminated, _, _ = env.step(a)
+        if terminated or t % 50 == 49:
+            obs, _ = env.reset(options=starts)
+    assert hits["safe"] > 1000 and hits["unsafe"] > 0  # both memo paths were exercised
