@@ -44,11 +44,15 @@ def plot_curves(comparison: Comparison, path: str | os.PathLike | None = None, *
         # curve equals it (a one-step cart-pole oracle) does not hide it.
         names = [n for n in comparison.shields if n != "none"]
         names += ["none"] if "none" in comparison.shields else []
-        for name in names:
+        for i, name in enumerate(names):
             curves = smooth(comparison.metric(name, metric), window)
             episodes = np.arange(1, curves.shape[1] + 1)
-            style = {"color": "black", "ls": "--", "zorder": 5} if name == "none" else {}
-            (line,) = ax.plot(episodes, curves.mean(axis=0), label=name, lw=1.5, **style)
+            # Shields with identical curves (oracle and an exact learned shield) would hide
+            # each other: earlier ones are drawn wider, underneath, with other dashes.
+            style = ({"color": "black", "ls": "--", "zorder": 5, "lw": 1.5} if name == "none"
+                     else {"ls": ("-", "-.", ":", (0, (5, 1)))[i % 4],
+                           "lw": max(3.2 - 0.45 * i, 1.2)})
+            (line,) = ax.plot(episodes, curves.mean(axis=0), label=name, **style)
             ax.fill_between(episodes, curves.min(axis=0), curves.max(axis=0),
                             color=line.get_color(), alpha=0.12, lw=0)
         ax.set_xlabel("episode")
