@@ -230,6 +230,8 @@ def _fmt_num(value: float | None) -> str:
 def _fmt_pct(value: float | None) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "–"
+    if math.isinf(value):
+        return "n/a (none: 0)"
     return f"{100 * value:+.2f}%"
 
 

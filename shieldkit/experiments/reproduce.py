@@ -167,9 +167,11 @@ class Results:
                  s[ca]["reward"]["first10"]["change"]),
                 ("reward change with CA, last 10 episodes", p["reward_change_end"],
                  s[ca]["reward"]["last10"]["change"]),
-                ("unsafe visits per episode without shield", p["unsafe_none"],
+                ("unsafe visits per episode without shield, first 10 episodes",
+                 p["unsafe_none"], s["none"]["unsafe"]["first10"]["mean"]),
+                ("unsafe visits per episode without shield, all episodes", p["unsafe_none"],
                  s["none"]["unsafe"]["all"]["mean"]),
-                ("unsafe visits change with CA", p["unsafe_change"],
+                ("unsafe visits change with CA, all episodes", p["unsafe_change"],
                  s[ca]["unsafe"]["all"]["change"]),
             ]
         else:
@@ -364,7 +366,31 @@ def cartpole_shields(config: CartPoleConfig, data: Transitions
         quality[f"table{suffix}"] = {**quality[f"ca-mlp{suffix}"], "fit_seconds": seconds}
     shields["oracle"] = _OracleFactory(config, horizon=None)
     shields["oracle-h"] = _OracleFactory(config, horizon=config.horizon)
+    _cartpole_quality(config, shields, quality)
     return shields, quality
+
+
+def _cartpole_quality(config: CartPoleConfig, shields: dict[str, Any],
+                      quality: dict[str, dict[str, Any]], samples_per_cell: int = 2) -> None:
+    """Recall and precision of "blocked" against the matching oracle (one-step or
+    horizon) on uniform samples of every BOXES cell of the full setup (|x| <= 2.4,
+    |x_dot| <= 3)."""
+    from shieldkit.verify import sample_boxes
+
+    states, _ = sample_boxes(Boxes.paper_cartpole(), samples_per_cell, seed=config.root_seed,
+                             bounds=([-2.4, -3.0, -np.pi, -4.0], [2.4, 3.0, np.pi, 4.0]))
+    for suffix in ("", "-h"):
+        oracle = shields[f"oracle{suffix}"](config.root_seed).predictor
+        truth = np.array([oracle.risk_unchecked(s) for s in states]) > 0.5
+        for kind in ("ca-mlp", "table"):
+            shield = shields[f"{kind}{suffix}"]
+            blocked = np.array([~shield.action_mask(s) for s in states])
+            quality[f"{kind}{suffix}"].update({
+                "recall": float(recall_score(truth.ravel(), blocked.ravel(), zero_division=0)),
+                "precision": float(precision_score(truth.ravel(), blocked.ravel(),
+                                                   zero_division=0)),
+                "evaluated_on": f"{len(states)} states x 2 actions sampled in every BOXES "
+                                f"cell, against oracle{suffix}"})
 
 
 @dataclass(frozen=True)
