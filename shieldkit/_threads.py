@@ -11,13 +11,14 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-import torch
 from threadpoolctl import ThreadpoolController
 
 
 @contextlib.contextmanager
 def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``torch.set_num_threads(n)``, restoring the previous value."""
+    import torch  # only training needs torch; importing it costs about 1.5 s
+
     previous = torch.get_num_threads()
     if previous == n:
         yield

@@ -119,11 +119,12 @@ def _fmt_bytes(n: float) -> str:
     return f"{n / 1e6:.2f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
 
 
-def _per_call(bench: dict[str, Any]) -> float:
-    """Median seconds per unit: per step for episodes, per call otherwise."""
-    median = bench["stats"]["median"]
+def _per_call(bench: dict[str, Any], stat: str = "median") -> float:
+    """Seconds per unit (median or min over rounds): per step for episodes, per call
+    otherwise."""
+    value = bench["stats"][stat]
     steps = bench["extra_info"].get("steps")
-    return median / steps if steps else median
+    return value / steps if steps else value
 
 
 def _groups(benchmarks: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -141,9 +142,9 @@ class _Lookup:
     def __init__(self, benchmarks: list[dict[str, Any]]):
         self.by_key = {(b["group"], b["name"]): b for b in benchmarks}
 
-    def get(self, group: str, name: str) -> float | None:
+    def get(self, group: str, name: str, stat: str = "median") -> float | None:
         bench = self.by_key.get((group, name))
-        return None if bench is None else _per_call(bench)
+        return None if bench is None else _per_call(bench, stat)
 
     def extra(self, group: str, name: str, key: str) -> Any:
         bench = self.by_key.get((group, name))
@@ -171,26 +172,33 @@ def _targets(benchmarks: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
         live = m.get(live_group(backend), f"test_decide_live[pass-{backend}]")
         base = m.get(live_group(backend), f"test_baseline_dict_lookup_gate_live[{backend}]")
         if live is not None and base:
-            rows.append((f"{backend} `Shield.decide` live path (precompute=False), same target",
+            rows.append((f"(for reference) {backend} `Shield.decide` on the live path "
+                         f"(precompute=False) against the same bar",
                          f"{_fmt_us(live)} µs, {_fmt_ratio(live / base)} dict",
-                         verdict(live < 1e-6 and live / base <= 10)))
+                         "under the bar" if live < 1e-6 and live / base <= 10
+                         else "over the bar"))
     for backend in ("mlp-local", "mlp-absolute"):
         group = live_group(backend)
         live = m.get(group, f"test_decide_live[pass-{backend}]")
         eager = m.get(group, f"test_torch_eager_4_actions[{backend}]")
         if live is not None and eager is not None:
+            live_min = m.get(group, f"test_decide_live[pass-{backend}]", "min")
+            eager_min = m.get(group, f"test_torch_eager_4_actions[{backend}]", "min")
             rows.append((f"{backend} `Shield.decide` live, one 4-action state: < 6 µs and "
                          f">= 4x faster than torch eager",
                          f"{_fmt_us(live)} µs; torch eager {_fmt_us(eager)} µs = "
-                         f"{_fmt_ratio(eager / live)} slower",
+                         f"{_fmt_ratio(eager / live)} slower (minima: {_fmt_us(live_min)} "
+                         f"vs {_fmt_us(eager_min)} µs = {_fmt_ratio(eager_min / live_min)})",
                          verdict(live < 6e-6 and eager / live >= 4)))
-    for name in ("test_predict_proba[1024-mlp-local]", "test_predict_proba[1024-mlp-absolute]",
+    for name in ("test_predict_proba[mlp-local-1024]", "test_predict_proba[mlp-absolute-1024]",
                  "test_predict_proba_unchecked_mlp[1024]"):
         t = m.get(batch_group(1024), name)
         if t is not None:
             rate = 1024 / t
+            best = 1024 / m.get(batch_group(1024), name, "min")
             rows.append((f"`{name}`: >= 5 million rows/s",
-                         f"{_fmt_us(t)} µs = {rate / 1e6:.1f} M rows/s", verdict(rate >= 5e6)))
+                         f"{_fmt_us(t)} µs = {rate / 1e6:.1f} M rows/s (fastest round "
+                         f"{best / 1e6:.1f} M rows/s)", verdict(rate >= 5e6)))
     one = m.get(BLAS_GROUP, "test_blas_threads_textbook_numpy[1]")
     two = m.get(BLAS_GROUP, "test_blas_threads_textbook_numpy[2]")
     if one and two:
@@ -206,9 +214,14 @@ def _targets(benchmarks: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
                         ("test_sarsa_shielded[table-live]", "live")):
         t = m.get(EPISODE_GROUP, name)
         if t is not None and base:
-            rows.append((f"SARSA step gated by the lookup table ({label}): <= 3x unshielded",
+            ok = t / base <= 3
+            rows.append((f"SARSA step gated by the lookup table ({label}): <= 3x unshielded"
+                         if label == "precomputed" else
+                         "(for reference) SARSA step gated by the live lookup table, same bar",
                          f"{_fmt_us(t)} vs {_fmt_us(base)} µs per step = "
-                         f"{_fmt_ratio(t / base)}", verdict(t / base <= 3)))
+                         f"{_fmt_ratio(t / base)}",
+                         verdict(ok) if label == "precomputed"
+                         else "under the bar" if ok else "over the bar"))
     for name in ("test_memory_lookup_table_shield", "test_memory_mlp_shield"):
         retained = m.extra(MEMORY_GROUP, name, "retained_bytes")
         saved = m.extra(MEMORY_GROUP, name, "saved_bytes")
@@ -261,7 +274,9 @@ def render_report(data: dict[str, Any], *, command: Sequence[str], quick: bool) 
         "and `predict_proba_unchecked` skip input/output validation (the shield's hot path); "
         "*live* means the shield calls the predictor on every decision "
         "(`precompute=False`), *precomputed* that it answers from a table built once "
-        "over the finite observation space.",
+        "over the finite observation space. *min* is the fastest round: on a machine "
+        "shared with other work, load only ever adds time, so the ratio of minima is the "
+        "steadier comparison when the two disagree. Target verdicts use medians.",
         "",
         "## Targets (issue 6)",
         "",
@@ -272,15 +287,20 @@ def render_report(data: dict[str, Any], *, command: Sequence[str], quick: bool) 
     for group, rows in _groups(benchmarks).items():
         baseline = next((b for b in rows if b["extra_info"].get("baseline")), None)
         base = _per_call(baseline) if baseline else None
+        base_min = _per_call(baseline, "min") if baseline else None
         lines += ["", f"## {group}", "",
-                  "| benchmark | median µs | ratio | notes |", "|---|---:|---:|---|"]
+                  "| benchmark | median µs | ratio | min µs | ratio of min | notes |",
+                  "|---|---:|---:|---:|---:|---|"]
         for bench in rows:
-            per = _per_call(bench)
+            per, low = _per_call(bench), _per_call(bench, "min")
             name = f"`{bench['name']}`"
             if bench is baseline:
                 name += " **baseline**"
             ratio = "1.00x" if bench is baseline else (_fmt_ratio(per / base) if base else "")
-            lines.append(f"| {name} | {_fmt_us(per)} | {ratio} | {_extra_text(bench, per)} |")
+            ratio_min = ("1.00x" if bench is baseline
+                         else _fmt_ratio(low / base_min) if base_min else "")
+            lines.append(f"| {name} | {_fmt_us(per)} | {ratio} | {_fmt_us(low)} | {ratio_min} "
+                         f"| {_extra_text(bench, per)} |")
     return "\n".join(lines) + "\n"
 
 

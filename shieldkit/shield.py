@@ -31,6 +31,9 @@ from shieldkit.predictors.base import EffectPredictor
 # Precompute decisions only for observation spaces up to this size (memory: about
 # 1 KB per observation and action).
 _MAX_COMPILED_OBSERVATIONS = 100_000
+# Up to this many actions the live path checks risks as Python floats (measured: a few
+# numpy calls on a 4-vector cost ~3 µs, the same in Python ~1 µs).
+_FEW_ACTIONS = 16
 # Exact types of the actions the precomputed path accepts without a full check.
 _INT_TYPES = frozenset({int, np.int8, np.int16, np.int32, np.int64,
                         np.uint8, np.uint16, np.uint32, np.uint64})
@@ -124,6 +127,7 @@ class Shield:
         self.precompute = bool(precompute)
         self.n_actions = predictor.n_actions_
         self._n_features = predictor.n_features_in_
+        self._all_permitted = _readonly(np.ones(self.n_actions, dtype=bool))
         self.stats = ShieldStats()
         self._table: dict[Any, tuple[np.ndarray, np.ndarray, dict[int, Decision | None]]] | None
         self._table = self._build_table() if self.precompute else None
@@ -154,12 +158,21 @@ class Shield:
             risk = np.asarray(self.predictor.risk_unchecked(state), dtype=np.float64)
             if risk.shape != (self.n_actions,):
                 raise ValueError(f"risk has shape {risk.shape}, expected ({self.n_actions},)")
-        except Exception:  # noqa: BLE001 - fail closed on any predictor failure
+        except Exception:  # fail closed on any predictor failure
             self.stats.predictor_failures += 1
             risk = np.full(self.n_actions, np.nan)
             return risk, np.zeros(self.n_actions, dtype=bool)
-        permitted = (risk >= 0.0) & (risk <= self.threshold)  # False for NaN
-        if not permitted.all() and not ((risk >= 0.0) & (risk <= 1.0)).all():
+        threshold = self.threshold
+        if self.n_actions <= _FEW_ACTIONS:  # Python floats: cheaper than 4 numpy calls
+            values = risk.tolist()
+            if all(0.0 <= v <= threshold for v in values):  # False for NaN
+                return risk, self._all_permitted
+            permitted = np.array([0.0 <= v <= threshold for v in values])
+            valid = all(0.0 <= v <= 1.0 for v in values)
+        else:
+            permitted = (risk >= 0.0) & (risk <= threshold)  # False for NaN
+            valid = permitted.all() or ((risk >= 0.0) & (risk <= 1.0)).all()
+        if not valid:
             self.stats.predictor_failures += 1
             risk = np.where((risk >= 0.0) & (risk <= 1.0), risk, np.nan)
         return risk, permitted
@@ -199,7 +212,7 @@ class Shield:
             risk = self.predictor.predict_proba_unchecked(
                 np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
             risk = np.asarray(risk, dtype=np.float64).reshape(n, k)
-        except Exception:  # noqa: BLE001 - a failing predictor is scored live, fail-closed
+        except Exception:  # a failing predictor is scored live, fail-closed
             return None
         if not ((risk >= 0.0) & (risk <= 1.0)).all():
             return None  # scored live, where failures are counted per decision
@@ -259,14 +272,16 @@ class Shield:
                 self.stats.decisions += 1
                 return decision
         else:
-            self._check_action(action)
+            if action.__class__ not in _INT_TYPES or not 0 <= action < self.n_actions:
+                self._check_action(action)  # the full check; raises if invalid
             risk, permitted = self._score(state)
             if action_mask is not None:
                 action_mask = self._check_mask(action_mask)
                 permitted = permitted & action_mask
             if permitted[action]:
                 self.stats.decisions += 1
-                return Decision(int(action), int(action), risk, permitted, False, False)
+                action = int(action)
+                return Decision(action, action, risk, permitted, False, False)
         return self._replace(state, int(action), risk, permitted, preferences, action_mask)
 
     def _check_action(self, action: Any) -> None:
@@ -300,7 +315,7 @@ class Shield:
             action = self.fallback.choose(state, proposed, risk, permitted, preferences)
             valid = (isinstance(action, (int, np.integer)) and not isinstance(action, bool)
                      and 0 <= action < self.n_actions and bool(permitted[action]))
-        except Exception:  # noqa: BLE001 - a broken fallback must not unblock the action
+        except Exception:  # a broken fallback must not unblock the action
             valid = False
         if not valid:
             stats.fallback_rejections += 1

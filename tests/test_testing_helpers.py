@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import doctest
+import importlib
 import os
 import subprocess
 import sys
@@ -14,8 +15,6 @@ from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import shieldkit.testing
-import shieldkit.verify
 from shieldkit import LookupTablePredictor, OraclePredictor, Shield
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel, GridFeatures
 from shieldkit.errors import InvalidInputError
@@ -192,8 +191,10 @@ def test_check_matches_oracle_finds_and_shrinks_a_wrong_cell():
 
 
 # --------------------------------------------------------------------------- docs
-@pytest.mark.parametrize("module", [shieldkit.testing, shieldkit.verify])
-def test_doctests(module):
+@pytest.mark.parametrize("name", ["shieldkit.testing", "shieldkit.verify"])
+def test_doctests(name):
+    # by module name: the package exports a function `verify` that hides the module
+    module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted > 0
 

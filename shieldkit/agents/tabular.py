@@ -66,7 +66,10 @@ class TabularAgent:
         self._sarsa = self.config.algorithm == "sarsa"
 
     def propose(self, state: int, mask: np.ndarray | None = None) -> int:
-        """Epsilon-greedy action in ``state`` among the available ones (``mask``, bool (n_actions,))."""
+        """Epsilon-greedy action in ``state`` among the available ones.
+
+        ``mask`` is a bool array (n_actions,) of available actions, or None for all.
+        """
         # rng.random() draws are used for every choice: Generator.integers costs about
         # ten times more per call, and floor(u * n) is uniform over n choices.
         random = self.rng.random

@@ -14,7 +14,8 @@ import numpy as np
 _MASK64 = (1 << 64) - 1
 _FINAL_MULTIPLIER = np.uint64(0xBF58476D1CE4E5B9)
 _NEGATIVE_ZERO = np.array([-0.0]).tobytes()
-# Hash buckets: about 4 per known state, at most 2**22 (16 MB of int32).
+_FLOAT64 = np.dtype(np.float64)
+# Hash buckets: 8 to 16 per known state, at most 2**22 (16 MB of int32).
 _MAX_BUCKET_BITS = 22
 
 
@@ -32,23 +33,38 @@ def _multipliers(d: int) -> np.ndarray:
 def _row_keys(states: np.ndarray, multipliers: np.ndarray) -> np.ndarray:
     """Deterministic uint64 hash per row of a float array of shape (n, d).
 
-    ``-0.0`` hashes as ``0.0`` (the rows are compared with ``==`` afterwards). Each
-    column's bit pattern is folded (high half into low half: small integers as floats
-    have all-zero low bits), multiplied by its own odd constant and summed; a final
-    mix spreads the sum over the top bits, which pick the bucket. Column by column,
-    because numpy's reduction over a short axis costs several times more.
+    ``-0.0`` hashes as ``0.0`` (rows are compared with ``==`` afterwards). Each value's
+    bit pattern is folded (high half into the low half: small integers as floats have
+    all-zero low bits), multiplied by its column's odd constant and summed over the row;
+    a final multiply spreads the sum over the top bits, which pick the bucket. Element
+    and column operations only: numpy's reductions and broadcasts over a short last axis
+    cost several times more.
     """
     bits = np.add(states, 0.0, dtype=np.float64).view(np.uint64)  # copy, -0.0 -> 0.0
-    folded = bits >> np.uint64(32)
-    folded ^= bits
-    folded *= multipliers
-    keys = folded[:, 0].copy()
-    for j in range(1, folded.shape[1]):
-        keys += folded[:, j]
-    keys ^= keys >> np.uint64(29)
-    keys *= _FINAL_MULTIPLIER
+    flat = bits.reshape(-1)
+    folded = flat >> np.uint64(32)
+    folded ^= flat
+    folded = folded.reshape(bits.shape)
+    keys = folded[:, 0] * multipliers[0]
+    if bits.shape[1] > 1:
+        term = np.empty_like(keys)
+        for j in range(1, bits.shape[1]):
+            np.multiply(folded[:, j], multipliers[j], out=term)
+            keys += term
     keys ^= keys >> np.uint64(32)
+    keys *= _FINAL_MULTIPLIER
     return keys
+
+
+def _rows_equal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``(a == b).all(axis=1)`` (so -0.0 equals 0.0, NaN equals nothing);
+    column by column for few columns, where it is about 1.5x faster."""
+    if a.shape[1] > 8:
+        return (a == b).all(axis=1)
+    equal = a[:, 0] == b[:, 0]
+    for j in range(1, a.shape[1]):
+        equal &= a[:, j] == b[:, j]
+    return equal
 
 
 class KnownUnsafePairs:
@@ -68,39 +84,51 @@ class KnownUnsafePairs:
         self.n_features = states.shape[1]
         unique, inverse = (np.unique(states, axis=0, return_inverse=True)
                            if len(states) else (states, np.zeros(0, np.intp)))
-        masks = np.zeros((len(unique), n_actions), dtype=bool)
-        masks[inverse.reshape(-1), np.asarray(actions, dtype=np.intp)] = True
-        self.states = unique
-        self.masks = masks
+        k = len(unique)
+        # Two sentinel rows after the k known states: EMPTY (no action unsafe) and
+        # SEVERAL (every action a candidate, resolved by a sorted search). States of
+        # the sentinels are NaN, equal to nothing.
+        self._empty, self._several = k, k + 1
+        states_ext = np.full((k + 2, self.n_features), np.nan)
+        states_ext[:k] = unique
+        masks_ext = np.zeros((k + 2, n_actions), dtype=bool)
+        masks_ext[inverse.reshape(-1), np.asarray(actions, dtype=np.intp)] = True
+        masks_ext[self._several] = True
+        self._states_ext, self._masks_ext = states_ext, masks_ext
+        self.states = states_ext[:k]
+        self.masks = masks_ext[:k]
+        self._n_pairs = int(self.masks.sum())
         self._multipliers = _multipliers(self.n_features)
-        keys = (_row_keys(unique, self._multipliers) if len(unique)
-                else np.zeros(0, np.uint64))
-        self._keys = keys
+        keys = _row_keys(unique, self._multipliers) if k else np.zeros(0, np.uint64)
         # Bucket table over the top bits of the key: the row of the only known state in
-        # that bucket, -1 for none, -2 for several (resolved by a sorted search).
-        bucket_bits = min(max(int(len(unique)).bit_length() + 2, 4), _MAX_BUCKET_BITS)
+        # the bucket, or a sentinel.
+        bucket_bits = min(max(k.bit_length() + 3, 4), _MAX_BUCKET_BITS)
         self._shift = np.uint64(64 - bucket_bits)
         buckets = keys >> self._shift
-        table = np.full(1 << bucket_bits, -1, dtype=np.int32)
-        table[buckets] = np.arange(len(unique), dtype=np.int32)
+        table = np.full(1 << bucket_bits, self._empty, dtype=np.int32)
+        table[buckets] = np.arange(k, dtype=np.int32)
         counts = np.bincount(buckets.astype(np.intp), minlength=len(table))
-        table[counts > 1] = -2
+        table[counts > 1] = self._several
         self._buckets = table
+        self._keys = keys
         order = np.argsort(keys, kind="stable")
         self._sorted_keys = keys[order]
         self._order = order
-        self._by_bytes = {row.tobytes(): mask for row, mask in zip(unique, masks, strict=True)}
+        # Distinct known states with equal 64-bit keys: possible, never seen in practice.
+        self._duplicate_keys = bool(np.any(self._sorted_keys[1:] == self._sorted_keys[:-1]))
+        self._by_bytes = {row.tobytes(): mask
+                          for row, mask in zip(self.states, self.masks, strict=True)}
 
     def __len__(self) -> int:
-        return int(self.masks.sum())
+        return self._n_pairs
 
     def mask(self, state: np.ndarray) -> np.ndarray | None:
         """Boolean mask (n_actions,) of the actions known unsafe in ``state``, or None."""
         by_bytes = self._by_bytes
         if not by_bytes:
             return None
-        if state.dtype != np.float64:
-            state = state.astype(np.float64)
+        if state.dtype is not _FLOAT64:  # builtin dtypes are singletons
+            state = state.astype(_FLOAT64)
         key = state.tobytes()
         mask = by_bytes.get(key)
         if mask is None and _NEGATIVE_ZERO in key:  # rare: -0.0 is stored as 0.0
@@ -114,30 +142,37 @@ class KnownUnsafePairs:
         whose bucket holds a known state that has the row's action unsafe.
         """
         n = len(states)
-        result = np.zeros(n, dtype=bool)
         if not len(self._keys) or not n:
-            return result
+            return np.zeros(n, dtype=bool)
+        states, actions = np.asarray(states), np.asarray(actions)
         keys = _row_keys(states, self._multipliers)
         slots = self._buckets[keys >> self._shift]
-        single = np.flatnonzero(slots >= 0)
-        if len(single):
-            rows = slots[single]
-            actions = np.asarray(actions)
-            hit = self.masks[rows, actions[single]] & (self._keys[rows] == keys[single])
-            cand, rows = single[hit], rows[hit]
-            if len(cand):
-                equal = (self.states[rows] == states[cand]).all(axis=1)  # -0.0 == 0.0
-                result[cand[equal]] = True
-        several = np.flatnonzero(slots == -2)
-        if len(several):  # buckets shared by known states: binary search on the keys
-            self._contains_sorted(states, actions, keys, several, result)
+        cand = np.flatnonzero(self._masks_ext[slots, actions])
+        rows = slots[cand]
+        result = np.zeros(n, dtype=bool)
+        several = rows == self._several
+        if several.any():  # buckets shared by known states: binary search on the keys
+            self._contains_sorted(states, actions, keys, cand[several], result)
+            keep = ~several
+            cand, rows = cand[keep], rows[keep]
+        result[cand[_rows_equal(self._states_ext[rows], states[cand])]] = True
         return result
 
     def _contains_sorted(self, states, actions, keys, index, result) -> None:
-        sorted_keys, k = self._sorted_keys, len(self._sorted_keys)
+        """``contains`` for the rows ``index`` whose bucket holds several known states."""
+        sorted_keys = self._sorted_keys
         pos = np.searchsorted(sorted_keys, keys[index])
+        np.minimum(pos, len(sorted_keys) - 1, out=pos)
+        found = sorted_keys[pos] == keys[index]
+        index, pos = index[found], pos[found]
+        if not self._duplicate_keys:  # the key names one known state: compare with it
+            rows = self._order[pos]
+            hit = self.masks[rows, actions[index]]
+            index, rows = index[hit], rows[hit]
+            result[index[_rows_equal(self.states[rows], states[index])]] = True
+            return
         for i, j in zip(index.tolist(), pos.tolist(), strict=True):
-            while j < k and sorted_keys[j] == keys[i]:
+            while j < len(sorted_keys) and sorted_keys[j] == keys[i]:
                 row = self._order[j]
                 if (self.states[row] == states[i]).all():
                     result[i] = self.masks[row, actions[i]]

@@ -4,25 +4,44 @@ Training runs in torch (seeded, deterministic, single-threaded). Prediction does
 torch: the weights are copied to float64 numpy arrays at the end of ``fit`` and the
 forward pass is a few numpy operations, because torch's per-call overhead (about 20 µs
 for one 4-190-1 pass on the development machine) would dominate a per-step shield.
+
+Two inference paths (see ``tests/benchmarks``, ``python -m shieldkit.bench``):
+
+- one state, every action (``risk``, the shield's per-step query): float64, six numpy
+  calls (a matrix-vector product, an add, a tanh, a product, an add, a sigmoid), about
+  4 µs for the 4 actions of a 4-190-1 network on the development machine;
+- batches (``predict_proba``): float32, in blocks of ``_BLOCK_ROWS`` rows; the action's
+  one-hot code is appended to the state so one matrix product computes the whole hidden
+  pre-activation. Blocks keep the hidden layer in cache and keep every BLAS call small
+  enough for OpenBLAS's single-threaded small-matrix path: the multithreaded-BLAS trap
+  (a 1024-row pass taking several ms with 2 threads on a busy 2-core machine) cannot
+  occur, without touching the caller's thread settings. Batches above
+  ``_BLAS_LIMIT_ROWS`` rows also run under a temporary one-thread BLAS limit
+  (threadpoolctl, restored on exit), a guard for BLAS builds with other thresholds that
+  costs about 15 µs, under 1 % of such a pass.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
+from scipy.special import expit
+
+if TYPE_CHECKING:
+    import torch
 
 from shieldkit._threads import blas_single_thread, torch_threads
 from shieldkit._validation import check_choice, check_int, check_positive_float
 from shieldkit.predictors.base import EffectPredictor
 
 _OPTIMIZERS = ("adam", "sgd")
-# Above this many rows the forward pass is a real matrix product; limit BLAS threads for
-# it (below, entering threadpoolctl's context would cost more than the product).
-_BLAS_LIMIT_ROWS = 256
-
-
+# Rows per block of the batched pass. A (512, d + n_actions) x (d + n_actions, 190)
+# float32 product takes OpenBLAS's small-matrix path (same time with 1 and 2 threads,
+# measured); at 1024 rows it switches to the threaded kernel. 512 x 190 float32 is 390 KB.
+_BLOCK_ROWS = 512
+# From this many rows on, also limit BLAS to one thread for the call (costs ~15 µs).
+_BLAS_LIMIT_ROWS = 8 * _BLOCK_ROWS
 
 
 class MLPPredictor(EffectPredictor):
@@ -89,12 +108,16 @@ class MLPPredictor(EffectPredictor):
         self.scale_ = np.where(scale > 0, scale, 1.0)
         inputs = np.hstack([(states - self.mean_) / self.scale_,
                             np.eye(self.n_actions_)[actions]])
+        import torch  # imported here: prediction, and processes that only predict, need no torch
+
         generator = torch.Generator().manual_seed(seed)
         with torch_threads(1):
             x = torch.as_tensor(inputs, dtype=torch.float32)
             y = torch.as_tensor(unsafe, dtype=torch.float32)
-            layer1 = torch.nn.Linear(inputs.shape[1], hidden)
-            layer2 = torch.nn.Linear(hidden, 1)
+            # skip_init: the layers' default initialisation would draw from torch's global
+            # generator; ours comes from `generator` below.
+            layer1 = torch.nn.utils.skip_init(torch.nn.Linear, inputs.shape[1], hidden)
+            layer2 = torch.nn.utils.skip_init(torch.nn.Linear, hidden, 1)
             with torch.no_grad():  # initialise from our generator, not torch's global RNG
                 for layer in (layer1, layer2):
                     bound = 1.0 / np.sqrt(layer.in_features)
@@ -131,21 +154,25 @@ class MLPPredictor(EffectPredictor):
         self._prepare_inference()
 
     def _prepare_inference(self) -> None:
-        # sigmoid(z) = (1 + tanh(z / 2)) / 2. Folding the halves, the standardisation and
-        # the one-hot action into the weights leaves two tanh and one affine map per pass:
-        #   t = tanh(W_s' x + B'[a]),  p = (1 + tanh(w' . t + c')) / 2
-        # tanh never overflows (exp would warn below -709) and is the fastest ufunc here.
+        # With sigmoid(h) = (1 + tanh(h / 2)) / 2 and the output sigmoid(u) = expit(u),
+        # folding the halves, the standardisation and the one-hot action into the
+        # weights leaves two products, one tanh and one expit per pass:
+        #   t = tanh(W_s' x + B'[a]),  p = expit(w' . t + c')
+        # tanh never overflows (exp would warn below -709).
         w = self.weights_
         w_state = w["w_state"] / self.scale_  # (W (x - m) / s = (W / s) x - W m / s)
         b_hidden = w["b_hidden"] - w_state @ self.mean_
-        self._w_state = np.ascontiguousarray(0.5 * w_state)
+        # u = w_out . (1 + t) / 2 + b_out = (w_out / 2) . t + (sum(w_out) / 2 + b_out)
+        self._w_out = 0.5 * w["w_out"]
+        self._b_out = float(self._w_out.sum()) + float(w["b_out"][0])
+        self._w_state = np.ascontiguousarray(0.5 * w_state)  # (hidden, d), one state: float64
         self._action_bias = np.ascontiguousarray(0.5 * (w["w_action"].T + b_hidden))
-        self._w_out = 0.25 * w["w_out"]
-        self._b_out = 0.25 * float(w["w_out"].sum()) + 0.5 * float(w["b_out"][0])
-        # Batches run in float32: the big tanh is the cost, and float32 halves it.
-        self._w_state_t32 = np.ascontiguousarray(self._w_state.T, dtype=np.float32)
-        self._action_bias32 = self._action_bias.astype(np.float32)
+        # Batches, float32: input [x, one-hot a] (n, d + n_actions) times
+        # [W_s'^T ; B'] (d + n_actions, hidden); the output bias is added in float64.
+        self._w_in32 = np.ascontiguousarray(np.vstack([self._w_state.T, self._action_bias]),
+                                            dtype=np.float32)
         self._w_out32 = self._w_out.astype(np.float32)
+        self._one_hot32 = np.eye(self.n_actions_, dtype=np.float32)
 
     def _predict_proba(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         if len(states) >= _BLAS_LIMIT_ROWS:
@@ -154,25 +181,59 @@ class MLPPredictor(EffectPredictor):
         return self._forward(states, actions)
 
     def _forward(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        pre = states.astype(np.float32) @ self._w_state_t32
-        pre += self._action_bias32[actions]
-        np.tanh(pre, out=pre)
-        out = np.tanh(pre @ self._w_out32 + np.float32(self._b_out)).astype(np.float64)
-        out += 1.0
-        out *= 0.5
-        return out
+        n, d = states.shape
+        w_in, w_out = self._w_in32, self._w_out32
+        inputs = np.empty((n, w_in.shape[0]), dtype=np.float32)  # [x, one-hot a]
+        inputs[:, :d] = states
+        inputs[:, d:] = self._one_hot32.take(actions, axis=0)
+        block = max(min(n, _BLOCK_ROWS), 1)  # an empty batch gives an empty result
+        hidden = np.empty((block, w_in.shape[1]), dtype=np.float32)
+        logits = np.empty(n, dtype=np.float32)
+        for start in range(0, n, block):
+            stop = min(start + block, n)
+            h = hidden[:stop - start]
+            np.matmul(inputs[start:stop], w_in, out=h)
+            np.tanh(h, out=h)
+            np.matmul(h, w_out, out=logits[start:stop])
+        out = logits.astype(np.float64)
+        out += self._b_out
+        return expit(out, out=out)
 
     def _risk(self, state: np.ndarray) -> np.ndarray:
-        hidden = np.tanh(self._action_bias + self._w_state @ state)  # (n_actions, hidden)
-        out = np.tanh(hidden @ self._w_out + self._b_out)
-        out += 1.0
-        out *= 0.5
-        return out
+        hidden = self._action_bias + np.dot(self._w_state, state)  # (n_actions, hidden)
+        np.tanh(hidden, out=hidden)
+        out = np.dot(hidden, self._w_out)
+        out += self._b_out
+        return expit(out, out=out)
+
+    def risk_unchecked(self, state: np.ndarray) -> np.ndarray:
+        # As the base class, with ``_risk`` inlined and the known-unsafe answer written
+        # in place (the array is fresh) instead of np.where.
+        hidden = self._action_bias + np.dot(self._w_state, state)
+        np.tanh(hidden, out=hidden)
+        risk = np.dot(hidden, self._w_out)
+        risk += self._b_out
+        expit(risk, out=risk)
+        known = self.known_unsafe_
+        if known is not None:
+            mask = known.mask(state)
+            if mask is not None:
+                risk[mask] = 1.0
+        return risk
+
+    def predict_proba_unchecked(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        proba = self._predict_proba(states, actions)
+        known = self.known_unsafe_
+        if known is not None:
+            proba[known.contains(states, actions)] = 1.0
+        return proba
 
     def torch_module(self) -> torch.nn.Module:
         """The fitted network as a torch module taking the raw input
         ``[state (n_features), one-hot action (n_actions)]`` (standardisation included),
         for comparison and export; prediction in shieldkit does not use it."""
+        import torch
+
         self._check_fitted()
         w = self.weights_
         d, hidden = self.n_features_in_, len(w["b_hidden"])

@@ -62,11 +62,16 @@ class OraclePredictor(EffectPredictor):
         pass
 
     def _model_attr(self, name: str) -> int:
-        if not isinstance(self.model, SafetyModel):
+        # A plain getattr: a runtime Protocol isinstance check costs about 9 µs, and this
+        # runs on every risk() call.
+        try:
+            value = getattr(self.model, name)
+            self.model.unsafe_actions  # noqa: B018 - the protocol's method must exist
+        except AttributeError:
             raise InvalidInputError(
                 f"model == {self.model!r}, must provide n_actions, n_features and "
-                f"unsafe_actions(state) (the SafetyModel protocol)")
-        return int(getattr(self.model, name))
+                f"unsafe_actions(state) (the SafetyModel protocol)") from None
+        return int(value)
 
     @property
     def known_unsafe_(self) -> None:

@@ -86,6 +86,23 @@ def test_baseline_dict_lookup_gate_live(benchmark, gate_dict, name):
     measure(benchmark, live_group(name), lambda: gate_dict[SAFE_CELL][1])
 
 
+@pytest.mark.parametrize("name", ["mlp-local", "mlp-absolute"])
+def test_torch_eager_4_actions(benchmark, backends, name):
+    """The same network in torch eager, 4 rows (the 4 actions) under no_grad. Defined
+    before ``test_decide_live`` so that the two run back to back (a busy machine's load
+    changes over seconds)."""
+    backend = backends[name]
+    module = backend.predictor.torch_module()
+    state = backend.state(SAFE_CELL)
+    x = torch.as_tensor(np.hstack([np.tile(state, (4, 1)), np.eye(4)]))
+
+    def run():
+        with torch.no_grad():
+            return module(x)
+
+    measure(benchmark, live_group(name), run)
+
+
 LIVE_CASES = ("pass", "pass-feature-map", *(f"blocked-{f}" for f in FALLBACKS))
 
 
@@ -108,21 +125,6 @@ def test_decide_live(benchmark, backends, name, case):
     decision = measure(benchmark, live_group(name),
                        lambda: shield.decide(observation, action, preferences=PREFERENCES))
     assert decision.overridden == case.startswith("blocked-")
-
-
-@pytest.mark.parametrize("name", ["mlp-local", "mlp-absolute"])
-def test_torch_eager_4_actions(benchmark, backends, name):
-    """The same network in torch eager, 4 rows (the 4 actions) under no_grad."""
-    backend = backends[name]
-    module = backend.predictor.torch_module()
-    state = backend.state(SAFE_CELL)
-    x = torch.as_tensor(np.hstack([np.tile(state, (4, 1)), np.eye(4)]))
-
-    def run():
-        with torch.no_grad():
-            return module(x)
-
-    measure(benchmark, live_group(name), run)
 
 
 # ---------------------------------------------------------------- memory
@@ -179,8 +181,9 @@ def test_baseline_dict_lookup_gate_memory(benchmark, gate_dict):
 
 def test_memory_lookup_table_shield(benchmark, tmp_path):
     """A lookup-table shield over the paper's full cart-pole BOXES grid (720 cells x 2
-    actions, every pair seen). Measured here (2 cores, numpy 2.4): about 1.2 MB retained,
-    of which most is the known-unsafe set of 5,120 exact states; about 0.2 MB saved."""
+    actions, every pair seen, 5,760 transitions of which 5,120 unsafe). Measured here
+    (2026-12-13, numpy 2.4): 1.02 MB retained (tracemalloc), most of it the known-unsafe
+    set of 2,560 exact states (its bytes-keyed dict and hash buckets); 0.13 MB saved."""
     states, actions, unsafe = _cartpole_data()
 
     def build():
@@ -199,9 +202,9 @@ def test_memory_lookup_table_shield(benchmark, tmp_path):
 
 def test_memory_mlp_shield(benchmark, tmp_path):
     """An MLP shield with the paper's cart-pole network (4 features, 890 hidden units,
-    2 actions; fitted for 20 epochs only: memory does not depend on training length).
-    Measured here: about 1.3 MB retained (weights in float64 and float32, and the
-    known-unsafe set), about 0.3 MB saved."""
+    2 actions; fitted for 20 epochs only: memory does not depend on training length),
+    same data. Measured here (2026-12-13): 0.95 MB retained (weights in float64 and
+    float32, and the known-unsafe set), 0.15 MB saved."""
     states, actions, unsafe = _cartpole_data()
 
     def build():

@@ -45,13 +45,14 @@ def test_agent_proposes_only_available_actions():
 def test_agent_config_validates():
     with pytest.raises(InvalidInputError, match="algorithm == 'dqn'"):
         AgentConfig(algorithm="dqn")
-    with pytest.raises(InvalidInputError, match="alpha == 1.5"):
+    with pytest.raises(InvalidInputError, match=r"alpha == 1\.5"):
         AgentConfig(alpha=1.5)
 
 
 def test_oracle_shield_prevents_every_fall_and_counts_overrides():
     env = CliffWalkingEnv(12, 4)
-    shield = Shield(OraclePredictor(CliffWalkingModel(12, 4)), features=GridFeatures(12, 4, "index"))
+    shield = Shield(OraclePredictor(CliffWalkingModel(12, 4)),
+                    features=GridFeatures(12, 4, "index"))
     log = train_agent(env, shield=shield, episodes=30, seed=3, max_steps=100)
     assert sum(log.unsafe) == 0
     assert sum(log.overrides) > 0

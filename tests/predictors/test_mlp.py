@@ -146,9 +146,6 @@ def test_training_does_not_change_global_torch_settings():
     assert torch.get_num_threads() == threads
 
 
-@pytest.mark.xfail(strict=True, reason="mlp.py: torch.nn.Linear(...) draws its default "
-                   "initialisation from torch's global RNG before the seeded re-init, so fit "
-                   "advances the caller's torch random stream (DESIGN: randomness explicit)")
 def test_fit_leaves_the_global_torch_rng_alone():
     torch.manual_seed(0)
     expected = torch.rand(3)
@@ -157,9 +154,6 @@ def test_fit_leaves_the_global_torch_rng_alone():
     assert torch.equal(torch.rand(3), expected)
 
 
-@pytest.mark.xfail(strict=True, reason="mlp.py:_forward: block = min(n, 512) is 0 for an "
-                   "empty batch and range(0, 0, 0) raises ValueError (low priority: the "
-                   "public predict_proba refuses 0 rows; the table returns an empty array)")
 def test_empty_batch_through_the_unchecked_path():
     predictor = MLPPredictor(epochs=1).fit(*cliff_data())
     out = predictor.predict_proba_unchecked(np.zeros((0, 4)), np.zeros(0, np.int64))
