@@ -64,6 +64,18 @@ class TabularAgent:
         self.rng = np.random.default_rng(seed)
         self.epsilon = self.config.epsilon_start
         self._sarsa = self.config.algorithm == "sarsa"
+        self._all = tuple(range(self.n_actions))
+        self._choices: dict[bytes, tuple[int, ...]] = {}
+
+    def _available(self, mask: np.ndarray | None) -> tuple[int, ...]:
+        """The indices of the available actions, cached per mask (masks repeat)."""
+        if mask is None:
+            return self._all
+        key = mask.tobytes()
+        choices = self._choices.get(key)
+        if choices is None:
+            choices = self._choices[key] = tuple(int(a) for a in np.flatnonzero(mask))
+        return choices
 
     def propose(self, state: int, mask: np.ndarray | None = None) -> int:
         """Epsilon-greedy action in ``state`` among the available ones.
@@ -72,21 +84,19 @@ class TabularAgent:
         """
         # rng.random() draws are used for every choice: Generator.integers costs about
         # ten times more per call, and floor(u * n) is uniform over n choices.
-        random = self.rng.random
-        if random() < self.epsilon:
-            if mask is None:
-                return int(random() * self.n_actions)
-            choices = np.flatnonzero(mask)
-            return int(choices[int(random() * len(choices))])
+        if self.rng.random() < self.epsilon:
+            choices = self._available(mask)
+            return choices[int(self.rng.random() * len(choices))]
         return self.greedy(state, mask)
 
     def greedy(self, state: int, mask: np.ndarray | None = None) -> int:
         """The highest-valued available action (random among ties)."""
-        q = self.q[state]
-        if mask is not None:
-            q = np.where(mask, q, -np.inf)
-        best = np.flatnonzero(q == q.max())
-        return int(best[0] if len(best) == 1 else best[int(self.rng.random() * len(best))])
+        # Plain Python over a few actions is several times faster than numpy's calls.
+        q = self.q[state].tolist()
+        choices = self._available(mask)
+        best = max(q[a] for a in choices)
+        ties = [a for a in choices if q[a] == best]
+        return ties[0] if len(ties) == 1 else ties[int(self.rng.random() * len(ties))]
 
     def update(self, state: int, action: int, reward: float, next_state: int,
                next_action: int | None, terminated: bool,
