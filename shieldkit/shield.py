@@ -239,6 +239,59 @@ class Shield:
         """Indices of the permitted actions in ``state``, shape (n_permitted,), int64."""
         return np.flatnonzero(self._score(state)[1])
 
+    def score_batch(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Risk and permitted mask of many states with one predictor call, fail-closed.
+
+        Parameters
+        ----------
+        states : ndarray of shape (n, n_features)
+            State features (already encoded; see ``features.transform``).
+
+        Returns
+        -------
+        risk : ndarray of shape (n, n_actions)
+            NaN where the predictor failed or answered outside [0, 1] (each such row is
+            counted once in ``stats.predictor_failures``).
+        permitted : ndarray of bool, shape (n, n_actions)
+        """
+        states = np.asarray(states, dtype=np.float64)
+        n, k = len(states), self.n_actions
+        try:
+            risk = self.predictor.predict_proba_unchecked(
+                np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
+            risk = np.asarray(risk, dtype=np.float64).reshape(n, k)
+        except Exception:  # fail closed on any predictor failure
+            self.stats.predictor_failures += n
+            return np.full((n, k), np.nan), np.zeros((n, k), dtype=bool)
+        valid = (risk >= 0.0) & (risk <= 1.0)  # False for NaN
+        if not valid.all():
+            self.stats.predictor_failures += int((~valid).any(axis=1).sum())
+            risk = np.where(valid, risk, np.nan)
+        return risk, valid & (risk <= self.threshold)
+
+    def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
+                      preferences: Any = None, action_mask: Any = None) -> Decision:
+        """:meth:`decide` for a state whose risk row was already scored (for example one
+        row of :meth:`score_batch`): the same permission rule, fallback, re-check and
+        counters.
+
+        Parameters
+        ----------
+        state : observation (passed to the fallback)
+        action : int in [0, n_actions)
+        risk : ndarray of shape (n_actions,)
+        permitted : ndarray of bool, shape (n_actions,)
+        preferences, action_mask : as in :meth:`decide`
+        """
+        self._check_action(action)
+        if action_mask is not None:
+            action_mask = self._check_mask(action_mask)
+            permitted = permitted & action_mask
+        if permitted[action]:
+            self.stats.decisions += 1
+            return Decision(int(action), int(action), risk, permitted, False, False)
+        return self._replace(state, int(action), risk, permitted, preferences, action_mask)
+
     def decide(self, state: Any, action: int, preferences: Any = None,
                action_mask: Any = None) -> Decision:
         """Gate the agent's proposed ``action`` in ``state``.

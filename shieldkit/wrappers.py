@@ -292,17 +292,7 @@ class VectorShieldWrapper(VectorWrapper):
             states = self._states(self._obs)
             if active is not None and n_active < n:
                 states = states[active]
-            try:
-                batch = shield.predictor.predict_proba(
-                    np.repeat(states, k, axis=0), np.tile(np.arange(k), n_active))
-                batch = np.asarray(batch, dtype=np.float64).reshape(n_active, k)
-                bad = ~((batch >= 0.0) & (batch <= 1.0))
-                if bad.any():  # a predictor that bypasses the output check
-                    shield.stats.predictor_failures += int(bad.any(axis=1).sum())
-                    batch = np.where(bad, np.nan, batch)
-            except Exception:  # fail closed on any predictor failure
-                shield.stats.predictor_failures += n_active
-                batch = np.full((n_active, k), np.nan)
+            batch, _ = shield.score_batch(states)
             if active is None or n_active == n:
                 risk = batch
             else:
@@ -356,8 +346,9 @@ class VectorShieldWrapper(VectorWrapper):
         for i in blocked:
             # The shield's own replacement rule (fallback, re-check, no-safe-action,
             # counters), on the risk row scored in the batch above.
-            decision = shield._replace(obs[i], int(proposed[i]), risk[i], permitted[i], None,
-                                       self._env_mask[i] if self._has_env_mask else None)
+            decision = shield.decide_scored(
+                obs[i], int(proposed[i]), risk[i], permitted[i],
+                action_mask=self._env_mask[i] if self._has_env_mask else None)
             executed[i] = decision.action
             intervened[i] = decision.overridden
             no_safe[i] = decision.no_safe_action

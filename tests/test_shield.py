@@ -469,3 +469,42 @@ def test_feature_maps():
         identity.all_observations()
     assert DiscreteIndex.from_config(index.to_config()) == index
     assert hash(Columns([2, 3])) == hash(columns) and Columns([3]) != columns
+
+
+# --------------------------------------------------------------------------- batches
+def test_score_batch_equals_the_per_state_answers():
+    shield = oracle_shield(precompute=False)
+    cells = np.arange(48)
+    risk, permitted = shield.score_batch(shield.features.transform(cells))
+    assert risk.shape == permitted.shape == (48, 4)
+    for cell in cells:
+        np.testing.assert_array_equal(risk[cell], shield.risk(cell))
+        np.testing.assert_array_equal(permitted[cell], shield.action_mask(cell))
+
+
+@pytest.mark.parametrize("mode", ["nan", "high", "raise"])
+def test_score_batch_fails_closed_and_counts_each_failed_row(mode):
+    shield = Shield(faulty(mode), threshold=1.0, features=DiscreteIndex(12), precompute=False)
+    risk, permitted = shield.score_batch(np.arange(12, dtype=np.float64)[:, None])
+    if mode == "raise":  # state 5 crashes the batch: every row fails closed
+        assert np.isnan(risk).all() and not permitted.any()
+    else:  # only the bad action fails
+        assert np.isnan(risk[:, 1]).all() and not permitted[:, 1].any()
+        assert permitted[:, [0, 2, 3]].all()
+    assert shield.stats.predictor_failures == 12
+
+
+def test_decide_scored_makes_the_decision_decide_makes():
+    shield = oracle_shield(precompute=False)
+    twin = oracle_shield(precompute=False)
+    risk, permitted = shield.score_batch(shield.features.transform(np.arange(48)))
+    q = np.array([0.0, 3.0, 2.0, 1.0])
+    for cell in range(48):
+        for action in range(4):
+            a = shield.decide_scored(cell, action, risk[cell], permitted[cell], q)
+            b = twin.decide(cell, action, q)
+            assert (a.action, a.overridden, a.no_safe_action) == (
+                b.action, b.overridden, b.no_safe_action)
+    assert shield.stats == twin.stats
+    with pytest.raises(InvalidInputError, match="action == 4"):
+        shield.decide_scored(0, 4, risk[0], permitted[0])

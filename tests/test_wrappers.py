@@ -176,12 +176,12 @@ def _vector(mode, num_envs=3, max_steps=None, permissive=False, env_id="CliffWal
 
 def _count_calls(shield):
     calls = []
-    original = shield.predictor.predict_proba
+    original = shield.predictor._predict_proba  # the backend hook every batch call reaches
 
     def counting(states, actions):
         calls.append(len(states))
         return original(states, actions)
-    shield.predictor.predict_proba = counting
+    shield.predictor._predict_proba = counting
     return calls
 
 
@@ -275,7 +275,7 @@ def test_vector_predictor_failure_fails_closed():
 
     def broken(states, actions):
         raise RuntimeError("boom")
-    shield.predictor.predict_proba = broken
+    shield.predictor._predict_proba = broken
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([RIGHT, UP]))
     assert info["shield"]["no_safe_action"].all()
