@@ -392,7 +392,7 @@ def check_never_permits(shield: Shield, pairs: Sequence[tuple[Any, int]], *,
 
     Hypothesis draws pairs with ``sampled_from(pairs)``; a failure is reported as the
     *first* offending pair of the list (it shrinks towards the start), with Hypothesis's
-    "Falsifying example". Use this for a large or changing list; use
+    failing example. Use this for a large or changing list; use
     :func:`assert_never_permits` to check a finite list exhaustively.
 
     Parameters

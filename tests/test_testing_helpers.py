@@ -170,8 +170,10 @@ def test_check_never_permits_shrinks_to_the_first_offending_pair(table_shield):
         check_never_permits(table_shield, pairs, settings=settings(max_examples=50,
                                                                    derandomize=True))
     assert "state [1.0] action 0" in str(info.value)
-    assert "Falsifying example" in "".join(getattr(info.value, "__notes__", [])) + str(
-        info.value)
+    notes = "".join(getattr(info.value, "__notes__", [])) + str(info.value)
+    # Hypothesis' wording: "Falsifying example" before 6.17x, "Failing test case" after
+    assert "Falsifying example" in notes or "Failing test case" in notes
+    assert "array([1.]), 0)" in notes  # the shrunk pair is reported
     check_never_permits(table_shield, pairs[:2])
     with pytest.raises(InvalidInputError):
         check_never_permits(table_shield, [])
