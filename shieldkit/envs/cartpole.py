@@ -58,8 +58,8 @@ Measured figures (this machine, pymunk 7.4.0 / Chipmunk 7, ``substeps=1``)
 * One step from the same state as Gymnasium's ``CartPole-v1`` (Euler), over 2000 random
   states with |theta| < 0.8 rad and |velocities| < 3: ``x`` and ``theta`` are identical
   (max difference 0.0: pymunk integrates positions with the old velocity, as Gymnasium's
-  Euler does); ``x_dot`` differs by at most 1.3e-04 m/s and ``theta_dot`` by at most
-  1.3e-03 rad/s (pymunk evaluates the constraint forces at the updated configuration
+  Euler does); ``x_dot`` differs by at most 1.5e-03 m/s and ``theta_dot`` by at most
+  2.1e-02 rad/s (pymunk evaluates the constraint forces at the updated configuration
   and adds Baumgarte error correction; Gymnasium uses the analytic accelerations at the
   old state).
 * 100 closed-loop steps under :class:`BalanceController` from Gymnasium's start
