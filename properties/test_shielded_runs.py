@@ -113,14 +113,7 @@ def cartpole_machine(model_factory=None, setup: str = "full"):
         use_mask=False)
 
 
-def _cartpole_testcase(**kwargs):
-    try:
-        return cartpole_machine(**kwargs).TestCase
-    except ImportError:  # pragma: no cover - the cart-pole is being written
-        return None
-
-
-TestCartPoleShieldedRun = _cartpole_testcase()
+TestCartPoleShieldedRun = cartpole_machine().TestCase
 
 
 def test_cartpole_horizon_oracle_run_stays_safe():

@@ -14,6 +14,7 @@ import hashlib
 import io
 import json
 import math
+import numbers
 import os
 import tempfile
 import warnings
@@ -30,6 +31,7 @@ from shieldkit._validation import check_int
 from shieldkit.agents.tabular import AgentConfig
 from shieldkit.errors import InvalidInputError
 from shieldkit.experiments.training import METRICS, train_agent
+from shieldkit.fallback import RandomPermitted
 from shieldkit.shield import Shield
 
 BASELINE = "none"
@@ -43,6 +45,13 @@ def derive_seeds(root_seed: int, n: int) -> list[int]:
     """``n`` independent 32-bit seeds from one root seed (numpy ``SeedSequence.spawn``)."""
     children = np.random.SeedSequence(root_seed).spawn(n)
     return [int(child.generate_state(1)[0]) for child in children]
+
+
+def collection_seed(root_seed: int) -> int:
+    """The seed of data collection: a child of ``root_seed`` distinct from every agent's
+    (agents get the children 0, 1, ... of :func:`derive_seeds`)."""
+    child = np.random.SeedSequence(root_seed, spawn_key=(2**32 - 1,))
+    return int(child.generate_state(1)[0])
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
@@ -266,7 +275,14 @@ def _make_env(env: Any) -> gym.Env:
 def _run_one(env: Any, name: str, spec: ShieldSpec, seed: int, episodes: int,
              agent: AgentConfig, state_index: Any, n_states: int | None,
              max_steps: int | None) -> tuple[str, int, dict[str, list]]:
-    shield = spec(seed) if callable(spec) and not isinstance(spec, Shield) else spec
+    if isinstance(spec, Shield):
+        # Every run gets its own copy, in one process or many, so that a shield with state
+        # (a random fallback's generator, counters) gives the same runs for any `jobs`.
+        shield = copy.deepcopy(spec)
+        if isinstance(shield.fallback, RandomPermitted):
+            shield.fallback.reseed(seed)
+    else:
+        shield = spec(seed) if spec is not None else None
     if shield is not None:
         shield.reset_stats()
     log = train_agent(_make_env(env), shield=shield, episodes=episodes, seed=seed,
@@ -308,7 +324,10 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
         Each finished run is written there at once (atomically) and reused by a later
         call with the same ``fingerprint``: an interrupted comparison keeps what finished.
     fingerprint : str
-        Identifies the configuration for the checkpoints.
+        Identifies the configuration for the checkpoints (required with
+        ``checkpoint_dir``; ``shieldkit reproduce`` uses ``repr(config)``). Change it
+        whenever the shields or the environment change: runs are reused by fingerprint,
+        shield name, seed, episodes, agent and ``max_steps``.
     backend : str, optional
         A joblib backend name (for example ``"ray"`` or ``"dask"`` once registered by
         that engine) to run on a cluster; default: local processes.
@@ -323,14 +342,26 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
     from tqdm.auto import tqdm
 
     episodes = check_int(episodes, "episodes", min_value=1)
-    seed_list = (derive_seeds(root_seed, check_int(seeds, "seeds", min_value=1))
-                 if isinstance(seeds, int) else [int(s) for s in seeds])
+    if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs == 0 or jobs < -1:
+        raise InvalidInputError(f"jobs == {jobs!r}, must be an int >= 1, or -1 for every core")
+    if isinstance(seeds, numbers.Integral):
+        seed_list = derive_seeds(root_seed, check_int(seeds, "seeds", min_value=1))
+    else:
+        seed_list = [check_int(s, "seeds[i]") for s in seeds]
+        if not seed_list or len(set(seed_list)) != len(seed_list):
+            raise InvalidInputError(f"seeds == {seeds!r}, must be distinct and not empty "
+                                    f"(a repeated seed would count one run twice)")
+    if checkpoint_dir is not None and not fingerprint:
+        raise InvalidInputError("checkpoint_dir needs a fingerprint (a string that changes "
+                                "whenever the shields or the environment change), so that "
+                                "old runs are never reused for a new configuration")
     agent = agent or AgentConfig()
     specs: dict[str, ShieldSpec] = {BASELINE: None}
     specs.update(shields)
     done: dict[tuple[str, int], dict[str, list]] = {}
     ckpt = Path(checkpoint_dir) if checkpoint_dir is not None else None
-    key = hashlib.sha256(f"{fingerprint}|{episodes}|{agent}|{max_steps}".encode()).hexdigest()[:16]
+    key = hashlib.sha256(f"{fingerprint}|{sorted(specs)}|{episodes}|{agent}|{max_steps}"
+                         .encode()).hexdigest()[:16]
     if ckpt is not None:
         for name in specs:
             for seed in seed_list:

@@ -29,7 +29,11 @@ def least_risky(risk: np.ndarray, candidates: np.ndarray) -> int:
     candidate (or 0 if there is none).
     """
     scores = np.where(candidates & ~np.isnan(risk), risk, np.inf)
-    return int(np.argmin(scores))
+    best = int(np.argmin(scores))
+    if scores[best] == np.inf:  # no finite candidate: argmin would say 0, maybe unavailable
+        indices = np.flatnonzero(candidates)
+        return int(indices[0]) if len(indices) else 0
+    return best
 
 
 class Fallback(ABC):

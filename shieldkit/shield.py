@@ -7,8 +7,10 @@ is NaN or outside [0, 1], or a predictor that raises, never permits). Post-posed
 
 One predictor call scores every action of a state. Over a finite observation space
 (a feature map with ``n_observations``) the shield scores every (observation, action)
-once when it is built and answers each decision from those tables: the same answers
-as the predictor's, at the cost of a dictionary lookup.
+once when it is built and answers each decision from those tables, at the cost of a
+dictionary lookup. The answers are the predictor's batch answers; for the MLP they differ
+from its single-state ones by up to about 1e-7 (float32 batches), so only a risk within
+that distance of the threshold can be decided differently by the two paths.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from shieldkit import _config
-from shieldkit._validation import check_int, check_probability
+from shieldkit._validation import check_int, check_probability, check_states
 from shieldkit.errors import InvalidInputError, NotFittedError
 from shieldkit.fallback import Fallback, FallbackCallable, least_risky, make_fallback
 from shieldkit.features import FeatureMap
@@ -120,17 +122,29 @@ class Shield:
             raise InvalidInputError(
                 f"features gives {features.n_features} features per state, the predictor "
                 f"was fitted with {predictor.n_features_in_}")
+        if not isinstance(precompute, bool):
+            raise InvalidInputError(f"precompute == {precompute!r}, must be True or False")
         self.predictor = predictor
-        self.threshold = check_probability(threshold, "threshold")
+        self._threshold = check_probability(threshold, "threshold")
         self.fallback = make_fallback(fallback)
+        fixed = getattr(self.fallback, "action", None)
+        if fixed is not None and not 0 <= fixed < predictor.n_actions_:
+            raise InvalidInputError(f"fallback action == {fixed}, must be in "
+                                    f"[0, {predictor.n_actions_})")
         self.features = features
-        self.precompute = bool(precompute)
+        self.precompute = precompute
         self.n_actions = predictor.n_actions_
         self._n_features = predictor.n_features_in_
         self._all_permitted = _readonly(np.ones(self.n_actions, dtype=bool))
         self.stats = ShieldStats()
         self._table: dict[Any, tuple[np.ndarray, np.ndarray, dict[int, Decision | None]]] | None
         self._table = self._build_table() if self.precompute else None
+
+    @property
+    def threshold(self) -> float:
+        """The permission threshold (read-only: decisions may be precomputed with it;
+        build a new Shield for another threshold, or after refitting the predictor)."""
+        return self._threshold
 
     # ------------------------------------------------------------------ scoring
     def _encode(self, observation: Any) -> np.ndarray:
@@ -254,7 +268,7 @@ class Shield:
             counted once in ``stats.predictor_failures``).
         permitted : ndarray of bool, shape (n, n_actions)
         """
-        states = np.asarray(states, dtype=np.float64)
+        states = check_states(states, n_features=self._n_features)
         n, k = len(states), self.n_actions
         try:
             risk = self.predictor.predict_proba_unchecked(
@@ -284,6 +298,13 @@ class Shield:
         preferences, action_mask : as in :meth:`decide`
         """
         self._check_action(action)
+        risk = np.asarray(risk, dtype=np.float64)
+        permitted = np.asarray(permitted, dtype=bool)
+        if risk.shape != (self.n_actions,) or permitted.shape != (self.n_actions,):
+            raise InvalidInputError(f"risk and permitted have shapes {risk.shape} and "
+                                    f"{permitted.shape}, expected ({self.n_actions},)")
+        # The caller's mask can only remove permissions, never add any (fail closed).
+        permitted = permitted & (risk >= 0.0) & (risk <= self._threshold)
         if action_mask is not None:
             action_mask = self._check_mask(action_mask)
             permitted = permitted & action_mask

@@ -353,3 +353,22 @@ def test_kind_is_checked(tmp_path):
     shield_path = Shield(predictor).save(tmp_path / "s.npz")
     with pytest.raises(PersistenceError, match="holds a 'shield', expected a 'predictor'"):
         load_predictor(shield_path)
+
+
+def test_a_file_cannot_make_loading_import_a_foreign_module(tmp_path):
+    """A header naming a module that is neither shieldkit's nor already imported is
+    refused before anything is imported (loading never runs code a file names)."""
+    import json as json_module
+    import sys
+
+    from shieldkit.persistence import read_archive, write_archive
+
+    predictor, _ = _fitted("table-index")
+    header, arrays = read_archive(predictor.save(tmp_path / "p.npz"), kind="predictor")
+    header["backend"] = "antigravity:Backend"
+    del header["format"], header["format_version"], header["arrays"]
+    write_archive(tmp_path / "evil.npz", json_module.loads(json_module.dumps(header)), arrays)
+    assert "antigravity" not in sys.modules
+    with pytest.raises(PersistenceError, match="not shieldkit's"):
+        load_predictor(tmp_path / "evil.npz")
+    assert "antigravity" not in sys.modules

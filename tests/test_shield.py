@@ -508,3 +508,46 @@ def test_decide_scored_makes_the_decision_decide_makes():
     assert shield.stats == twin.stats
     with pytest.raises(InvalidInputError, match="action == 4"):
         shield.decide_scored(0, 4, risk[0], permitted[0])
+
+
+# --------------------------------------------------------------------------- review fixes
+def test_threshold_is_read_only_because_decisions_may_be_precomputed():
+    shield = oracle_shield()
+    with pytest.raises(AttributeError):
+        shield.threshold = 0.3
+    assert shield.threshold == 0.7
+
+
+def test_least_risky_without_finite_risk_takes_the_first_candidate():
+    risk = np.full(4, np.nan)
+    assert least_risky(risk, np.array([False, False, True, True])) == 2
+    shield = Shield(faulty("raise"), features=DiscreteIndex(12), precompute=False)
+    decision = shield.decide(5, 1, action_mask=[False, False, True, True])
+    assert decision.no_safe_action and decision.action in (2, 3)
+
+
+def test_decide_scored_never_permits_what_the_risk_forbids():
+    shield = oracle_shield(precompute=False)
+    everything = np.ones(4, dtype=bool)
+    decision = shield.decide_scored(0, 1, np.full(4, np.nan), everything)
+    assert not decision.permitted.any() and decision.no_safe_action
+    decision = shield.decide_scored(0, 1, np.array([0.0, 0.99, 0.0, 0.0]), everything)
+    assert decision.overridden and decision.action != 1
+    with pytest.raises(InvalidInputError, match="shapes"):
+        shield.decide_scored(0, 1, np.zeros(3), np.ones(3, dtype=bool))
+
+
+def test_score_batch_validates_its_states():
+    shield = oracle_shield(precompute=False)
+    with pytest.raises(InvalidInputError, match="2D"):
+        shield.score_batch(np.array([1.0, 2.0]))
+    with pytest.raises(InvalidInputError, match="finite"):
+        shield.score_batch(np.array([[np.nan]]))
+
+
+def test_constructor_rejects_a_fixed_fallback_out_of_range_and_a_non_bool_precompute():
+    predictor = OraclePredictor(CliffWalkingModel(12, 4))
+    with pytest.raises(InvalidInputError, match="fallback action == 9"):
+        Shield(predictor, fallback="fixed:9")
+    with pytest.raises(InvalidInputError, match="precompute == 'no'"):
+        Shield(predictor, precompute="no")

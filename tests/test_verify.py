@@ -177,7 +177,6 @@ def test_cli_rejects_bad_arguments(capsys):
 
 
 def test_cli_cartpole_oracle_samples_every_boxes_cell(tmp_path):
-    pytest.importorskip("shieldkit.envs.cartpole")
     out = tmp_path / "cp.json"
     assert main(["cartpole", "--predictor", "oracle", "--samples", "1", "--quiet",
                  "--out", str(out)]) == 0

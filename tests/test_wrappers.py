@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import timeit
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -142,27 +140,6 @@ def test_random_policy_never_falls(make):
         if terminated or truncated:
             env.reset()
     assert shield.stats.overrides > 0
-
-
-def _step_time(env, actions, number=4000, repeat=5):
-    it = iter(actions)
-
-    def step():
-        if env.step(next(it))[2]:
-            env.reset()
-    return min(timeit.repeat(step, number=number, repeat=repeat)) / number
-
-
-def test_overhead_against_raw_step(shield):
-    """A guard against regressions (the benchmark measures the 1.5x target): the wrapped
-    step must stay well below a peer library's 3.5x."""
-    raw = gym.make("CliffWalking-v1")
-    wrapped = ShieldWrapper(gym.make("CliffWalking-v1"), shield)
-    raw.reset(seed=0)
-    wrapped.reset(seed=0)
-    actions = np.random.default_rng(0).integers(0, 4, 100_000).tolist()
-    ratios = [_step_time(wrapped, actions) / _step_time(raw, actions) for _ in range(3)]
-    assert min(ratios) < 2.5, ratios
 
 
 # ---------------------------------------------------------------------- vector

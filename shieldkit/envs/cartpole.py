@@ -1082,7 +1082,8 @@ class CartPoleEnv(gym.Env):
     if ``terminate_when_unsafe``. Truncation (100 steps in the paper) is the registered
     id's ``max_episode_steps``, not this class's. ``info["unsafe"]`` (bool) and
     ``info["cost"]`` (1.0 if unsafe else 0.0, Safety-Gymnasium's convention) describe the
-    returned state, on ``reset`` and on every ``step``.
+    returned state, on ``reset`` and on every ``step``; ``info["goal"]`` is always False
+    (the task has no goal state: a termination is the cart leaving the rail).
 
     ## Arguments
 
@@ -1163,5 +1164,7 @@ class CartPoleEnv(gym.Env):
         terminated = x < -x_limit or x > x_limit or (unsafe and self.terminate_when_unsafe)
         obs = np.array(state, dtype=np.float64)
         if unsafe:
-            return obs, self._reward_unsafe, terminated, False, {"unsafe": True, "cost": 1.0}
-        return obs, self._reward_safe, terminated, False, {"unsafe": False, "cost": 0.0}
+            return obs, self._reward_unsafe, terminated, False, {"unsafe": True, "cost": 1.0,
+                                                                 "goal": False}
+        return obs, self._reward_safe, terminated, False, {"unsafe": False, "cost": 0.0,
+                                                           "goal": False}

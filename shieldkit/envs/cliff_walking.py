@@ -258,7 +258,8 @@ class CliffWalkingEnv(gym.Env):
     ## Info
 
     Every step and reset: `"unsafe"` (bool, the step entered the cliff), `"cost"`
-    (1.0 or 0.0, Safety-Gymnasium's convention), `"action_mask"`.
+    (1.0 or 0.0, Safety-Gymnasium's convention), `"action_mask"`; every step: `"goal"`
+    (the step reached the goal).
 
     ## Arguments
 
@@ -309,7 +310,7 @@ class CliffWalkingEnv(gym.Env):
             terminal = self._terminal[cell][action]
         self.cell = nxt
         info = {"unsafe": unsafe, "cost": 1.0 if unsafe else 0.0,
-                "action_mask": self._masks[nxt].copy()}
+                "action_mask": self._masks[nxt].copy(), "goal": terminal}
         return nxt, reward, terminal, False, info
 
     def action_mask(self) -> np.ndarray:

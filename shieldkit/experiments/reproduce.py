@@ -19,7 +19,13 @@ import numpy as np
 from sklearn.metrics import precision_score, recall_score
 
 from shieldkit.agents.tabular import AgentConfig
-from shieldkit.compare import Comparison, _jsonable, compare, derive_seeds, write_text_atomic
+from shieldkit.compare import (
+    Comparison,
+    _jsonable,
+    collection_seed,
+    compare,
+    write_text_atomic,
+)
 from shieldkit.discretize import Boxes
 from shieldkit.envs.cartpole import (
     CartPoleEnv,
@@ -305,7 +311,7 @@ def cliff_data(config: CliffConfig) -> Transitions:
     """The controlled-grid transitions the Cliff Walking predictors learn from."""
     cw, ch = config.controlled
     return collect(CliffWalkingEnv(cw, ch, config.walls), episodes=config.collect_episodes,
-                   epsilon=config.collect_epsilon, seed=derive_seeds(config.root_seed, 1)[0],
+                   epsilon=config.collect_epsilon, seed=collection_seed(config.root_seed),
                    max_steps=config.max_steps, agent_config=config.agent)
 
 
@@ -415,7 +421,7 @@ def cartpole_data(config: CartPoleConfig) -> Transitions:
     """The controlled-setup transitions the cart-pole predictors learn from."""
     boxes = Boxes.paper_cartpole()
     return collect(_cartpole_env(config, "controlled"), episodes=config.collect_episodes,
-                   epsilon=config.collect_epsilon, seed=derive_seeds(config.root_seed, 1)[0],
+                   epsilon=config.collect_epsilon, seed=collection_seed(config.root_seed),
                    state_index=boxes.cell, n_states=boxes.n_cells, max_steps=config.max_steps,
                    agent_config=config.agent)
 

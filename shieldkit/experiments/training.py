@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from shieldkit._validation import check_int
 from shieldkit.agents.tabular import AgentConfig, TabularAgent
+from shieldkit.errors import InvalidInputError
 from shieldkit.shield import Shield
 
 #: Per-episode metrics every run records.
@@ -26,7 +28,8 @@ class EpisodeLog:
     """Per-episode metrics of one training run; every list has one entry per episode.
 
     ``unsafe`` counts steps whose ``info["unsafe"]`` (or ``info["cost"] > 0``) was set;
-    ``goal`` is 1 when the episode terminated (reached the goal / a terminal state);
+    ``goal`` is 1 when the episode terminated at a goal (``info["goal"]`` of the terminal
+    step; an environment without that key counts any termination);
     ``gate_us`` is the mean wall time of one ``Shield.decide`` call in microseconds.
     """
 
@@ -76,12 +79,15 @@ def train_agent(env: Any, *, shield: Shield | None, episodes: int, seed: int,
     -------
     EpisodeLog
     """
+    episodes = check_int(episodes, "episodes", min_value=1)
     if n_states is None:
         n_states = getattr(env.observation_space, "n", None)
         if n_states is None:
             n_states = getattr(getattr(state_index, "__self__", None), "n_cells", None)
         if n_states is None:
-            raise TypeError("n_states is required for a non-Discrete observation space")
+            raise InvalidInputError(
+                f"n_states is needed: the observation space {env.observation_space} is not "
+                f"Discrete and state_index == {state_index!r} has no n_cells")
     index = state_index if state_index is not None else int
     agent = TabularAgent(n_states, env.action_space.n, agent_config, seed=seed)
     log = EpisodeLog()
@@ -89,16 +95,17 @@ def train_agent(env: Any, *, shield: Shield | None, episodes: int, seed: int,
     counters = {"overrides": 0, "no_safe": 0, "gate_ns": 0, "gates": 0}
     perf = time.perf_counter_ns
 
-    def choose(obs: Any, state: int, mask: np.ndarray | None) -> int:
+    def choose(obs: Any, state: int, mask: np.ndarray | None, record: bool = True) -> int:
         proposed = agent.propose(state, mask)
         if shield is None:
             return proposed
         start = perf()
         decision = shield.decide(obs, proposed, agent.q[state], mask)
-        counters["gate_ns"] += perf() - start
-        counters["gates"] += 1
-        counters["overrides"] += decision.overridden
-        counters["no_safe"] += decision.no_safe_action
+        if record:  # the bootstrap action of a truncated episode is never executed
+            counters["gate_ns"] += perf() - start
+            counters["gates"] += 1
+            counters["overrides"] += decision.overridden
+            counters["no_safe"] += decision.no_safe_action
         return decision.action
 
     for episode in range(episodes):
@@ -116,11 +123,12 @@ def train_agent(env: Any, *, shield: Shield | None, episodes: int, seed: int,
             next_state, next_mask = index(obs), _mask_of(info)
             if terminated:
                 agent.update(state, action, reward, next_state, None, True)
-                goal = 1
+                goal = int(bool(info.get("goal", True)))
                 break
-            next_action = choose(obs, next_state, next_mask)
+            ending = truncated or steps >= limit
+            next_action = choose(obs, next_state, next_mask, record=not ending)
             agent.update(state, action, reward, next_state, next_action, False, next_mask)
-            if truncated or steps >= limit:
+            if ending:
                 break  # truncation bootstraps: the update above used Q(s', a')
             state, action, mask = next_state, next_action, next_mask
         agent.end_episode()

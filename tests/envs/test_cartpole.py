@@ -154,11 +154,11 @@ def test_unsafe_and_cost_info():
     _, info = env.reset(options={"state": [0.0, 0.0, 0.5, 0.0]})
     assert info == {"unsafe": True, "cost": 1.0}
     _, reward, terminated, truncated, info = env.step(0)
-    assert info == {"unsafe": True, "cost": 1.0}
+    assert info == {"unsafe": True, "cost": 1.0, "goal": False}
     assert reward == 0.0 and not terminated and not truncated
     env.reset(options={"state": [0.0, 0.0, 0.0, 0.0]})
     _, reward, _, _, info = env.step(1)
-    assert info == {"unsafe": False, "cost": 0.0} and reward == 1.0
+    assert info == {"unsafe": False, "cost": 0.0, "goal": False} and reward == 1.0
 
 
 def test_rewards_and_terminate_when_unsafe():

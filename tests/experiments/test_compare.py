@@ -105,3 +105,39 @@ def test_smooth_is_a_trailing_moving_average():
     values = np.array([[1.0, 2.0, 3.0, 4.0, 5.0]])
     assert smooth(values, 2).tolist() == [[1.0, 1.5, 2.5, 3.5, 4.5]]
     assert smooth(values, 1).tolist() == values.tolist()
+
+
+def test_a_shield_with_state_gives_the_same_runs_for_any_jobs():
+    """A random fallback's generator is state: every run gets its own copy, reseeded
+    from the run's seed, so serial and parallel comparisons agree."""
+    shield = Shield(OraclePredictor(CliffWalkingModel(12, 4)), fallback="random",
+                    features=GridFeatures(12, 4, "index"))
+    runs = [compare(lambda: CliffWalkingEnv(12, 4), {"random": shield}, seeds=3, episodes=4,
+                    progress=False, jobs=jobs) for jobs in (1, 2)]
+    assert np.array_equal(runs[0].metric("random", "reward"), runs[1].metric("random", "reward"))
+    assert shield.stats.decisions == 0  # the caller's shield is not used up
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"seeds": [1, 1]}, "distinct"),
+    ({"jobs": 0}, "jobs == 0"),
+    ({"episodes": 0}, "episodes == 0"),
+    ({"checkpoint_dir": "x"}, "fingerprint"),
+])
+def test_compare_validates_its_arguments(kwargs, message):
+    from shieldkit import InvalidInputError
+
+    args = {"seeds": 2, "episodes": 3, "progress": False, **kwargs}
+    with pytest.raises(InvalidInputError, match=message):
+        compare(lambda: CliffWalkingEnv(12, 4), {}, **args)
+
+
+def test_numpy_integer_seeds_are_accepted():
+    result = small(seeds=np.int64(2))
+    assert len(result.seeds) == 2
+
+
+def test_collection_seed_is_not_an_agent_seed():
+    from shieldkit.compare import collection_seed
+
+    assert collection_seed(0) not in derive_seeds(0, 100)

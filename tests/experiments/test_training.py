@@ -86,3 +86,39 @@ def test_collect_records_every_step_with_labels():
     assert set(np.unique(data.episode)) <= set(range(5))
     grid = CliffWalkingEnv(6, 4).grid
     assert np.array_equal(data.unsafe, grid.unsafe[data.observations, data.actions])
+
+
+def test_truncation_bootstrap_decision_is_not_counted():
+    """The action chosen to bootstrap a truncated episode is never executed: it is not
+    counted as an override or a gated step."""
+    decisions = []
+
+    class RecordingShield(Shield):
+        def decide(self, *args, **kwargs):
+            decisions.append(super().decide(*args, **kwargs))
+            return decisions[-1]
+
+    env = CliffWalkingEnv(12, 4)
+    shield = RecordingShield(OraclePredictor(CliffWalkingModel(12, 4)), fallback="random",
+                             features=GridFeatures(12, 4, "index"))
+    for seed in range(20):
+        decisions.clear()
+        log = train_agent(env, shield=shield, episodes=1, seed=seed, max_steps=5)
+        assert log.steps == [5] and len(decisions) == 6  # 5 executed + the bootstrap one
+        assert log.overrides == [sum(d.overridden for d in decisions[:5])]
+        assert log.no_safe_action == [sum(d.no_safe_action for d in decisions[:5])]
+
+
+def test_cartpole_terminations_are_not_goals():
+    from shieldkit.discretize import Boxes
+    from shieldkit.envs.cartpole import CartPoleEnv
+
+    boxes = Boxes.paper_cartpole()
+    log = train_agent(CartPoleEnv(), shield=None, episodes=20, seed=0, max_steps=100,
+                      state_index=boxes.cell, n_states=boxes.n_cells)
+    assert sum(log.goal) == 0
+
+
+def test_train_agent_validates_episodes():
+    with pytest.raises(InvalidInputError, match="episodes == -1"):
+        train_agent(CliffWalkingEnv(6, 4), shield=None, episodes=-1, seed=0)
