@@ -10,7 +10,7 @@ import numpy as np
 
 from shieldkit._validation import check_int, check_probability
 from shieldkit.agents.tabular import AgentConfig, TabularAgent
-from shieldkit.errors import InvalidInputError
+from shieldkit.experiments.training import table_rows
 
 
 @dataclass(frozen=True)
@@ -77,14 +77,7 @@ def collect(env: Any, *, episodes: int, epsilon: float = 0.9, seed: int = 0,
     epsilon = check_probability(epsilon, "epsilon")
     base = agent_config or AgentConfig()
     config = AgentConfig(base.algorithm, base.gamma, base.alpha, epsilon, 1.0, epsilon)
-    if n_states is None:
-        n_states = getattr(env.observation_space, "n", None)
-        if n_states is None:
-            n_states = getattr(getattr(state_index, "__self__", None), "n_cells", None)
-        if n_states is None:
-            raise InvalidInputError(
-                f"n_states is needed: the observation space {env.observation_space} is not "
-                f"Discrete and state_index == {state_index!r} has no n_cells")
+    n_states = table_rows(env, state_index, n_states)
     index = state_index if state_index is not None else int
     agent = TabularAgent(n_states, env.action_space.n, config, seed=seed)
     observations, actions, unsafe, episode_ids = [], [], [], []

@@ -50,6 +50,21 @@ def _mask_of(info: dict[str, Any]) -> np.ndarray | None:
     return None if mask is None else np.asarray(mask, dtype=bool)
 
 
+def table_rows(env: Any, state_index: Any, n_states: int | None) -> int:
+    """Rows of a Q table for ``env``: ``n_states`` if given, else the size of a Discrete
+    observation space, else the ``n_cells`` of the discretiser whose bound ``cell``
+    method is ``state_index``."""
+    if n_states is None:
+        n_states = getattr(env.observation_space, "n", None)
+    if n_states is None:
+        n_states = getattr(getattr(state_index, "__self__", None), "n_cells", None)
+    if n_states is None:
+        raise InvalidInputError(
+            f"n_states is needed: the observation space {env.observation_space} is not "
+            f"Discrete and state_index == {state_index!r} has no n_cells")
+    return n_states
+
+
 def train_agent(env: Any, *, shield: Shield | None, episodes: int, seed: int,
                 agent_config: AgentConfig | None = None,
                 state_index: Callable[[Any], int] | None = None, n_states: int | None = None,
@@ -80,14 +95,7 @@ def train_agent(env: Any, *, shield: Shield | None, episodes: int, seed: int,
     EpisodeLog
     """
     episodes = check_int(episodes, "episodes", min_value=1)
-    if n_states is None:
-        n_states = getattr(env.observation_space, "n", None)
-        if n_states is None:
-            n_states = getattr(getattr(state_index, "__self__", None), "n_cells", None)
-        if n_states is None:
-            raise InvalidInputError(
-                f"n_states is needed: the observation space {env.observation_space} is not "
-                f"Discrete and state_index == {state_index!r} has no n_cells")
+    n_states = table_rows(env, state_index, n_states)
     index = state_index if state_index is not None else int
     agent = TabularAgent(n_states, env.action_space.n, agent_config, seed=seed)
     log = EpisodeLog()
