@@ -20,7 +20,10 @@ def _reproduce(args: argparse.Namespace) -> int:
     config_cls = CliffConfig if args.env == "cliff" else CartPoleConfig
     overrides = {name: getattr(args, name) for name in ("seeds", "episodes", "root_seed")
                  if getattr(args, name) is not None}
-    config = dataclasses.replace(config_cls(), **overrides)
+    config = config_cls()
+    if args.algorithm is not None:
+        overrides["agent"] = dataclasses.replace(config.agent, algorithm=args.algorithm)
+    config = dataclasses.replace(config, **overrides)
     out = args.out or os.path.join("runs", args.env)
     progress = not args.quiet and sys.stderr.isatty()
     start = time.perf_counter()
@@ -66,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="episodes per agent (default: 250 cliff, 500 cartpole)")
     rep.add_argument("--root-seed", type=int, dest="root_seed",
                      help="root seed every run's seed derives from (default 0)")
+    rep.add_argument("--algorithm", choices=("sarsa", "q-learning"),
+                     help="tabular learner (default sarsa, the paper's)")
     rep.add_argument("--out", help="output folder (default runs/<env>)")
     rep.add_argument("--jobs", type=_jobs, default=os.cpu_count() or 1,
                      help="worker processes, -1 for every core (default: every core)")

@@ -72,3 +72,11 @@ def test_cli_rejects_bad_arguments(argv, capsys):
         main(argv)
     assert exc.value.code == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_cli_algorithm_flag_reaches_the_config(tmp_path, capsys):
+    code = main(["reproduce", "cliff", "--seeds", "2", "--episodes", "2", "--out",
+                 str(tmp_path), "--jobs", "1", "--quiet", "--algorithm", "q-learning"])
+    assert code == 0
+    config = json.loads((tmp_path / "results.json").read_text())["config"]
+    assert config["agent"]["algorithm"] == "q-learning"
