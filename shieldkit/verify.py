@@ -51,6 +51,7 @@ __all__ = [
     "VerificationReport",
     "as_oracle",
     "certify_blocked",
+    "certify_cells",
     "collect_cartpole_data",
     "collect_cliff_data",
     "default_cliff_shield",
@@ -514,6 +515,65 @@ def certify_blocked(predictor: Any, low: Any, high: Any, threshold: float,
     return lower > threshold + margin
 
 
+def certify_cells(shield: Shield, boxes: Any, bounds: tuple[Sequence[float], Sequence[float]]
+                  | None = None, margin: float = 1e-5) -> dict[str, Any]:
+    """Certify, for every cell of a BOXES discretiser, the actions an MLP shield blocks in
+    *every* state of the cell (interval bound propagation over the cell's box).
+
+    The shield's predictor must be an :class:`~shieldkit.MLPPredictor` and its feature map
+    ``None``, :class:`~shieldkit.Identity` or :class:`~shieldkit.Columns` (a box of states
+    is then a box of features). Sound: a certified (cell, action) is blocked for every
+    state in the cell (the known-unsafe constraint can only raise a risk). Not certified
+    means "not proven", not "permitted somewhere".
+
+    Parameters
+    ----------
+    shield : Shield
+    boxes : shieldkit.discretize.Boxes
+    bounds : (low, high) or None
+        Narrower per-variable ranges than the discretiser's (its edge bins reach +-inf
+        for clipped variables otherwise).
+    margin : float
+        Risk margin above the threshold, against floating-point rounding.
+
+    Returns
+    -------
+    dict with ``cells`` (number of cells), ``certified_pairs`` (number of certified
+    (cell, action)), ``per_action`` (certified cells per action) and ``pairs``
+    ([cell, action] lists).
+    """
+    from shieldkit.features import Columns, Identity
+    from shieldkit.predictors import MLPPredictor
+
+    predictor = shield.predictor
+    if not isinstance(predictor, MLPPredictor):
+        raise InvalidInputError(f"shield.predictor == {predictor!r}, certification needs an "
+                                f"MLPPredictor")
+    features = shield.features
+    if features is None or isinstance(features, Identity):
+        columns = np.arange(predictor.n_features_in_)
+    elif isinstance(features, Columns):
+        columns = np.asarray(features.columns)
+    else:
+        raise InvalidInputError(f"shield.features == {features!r}, certification needs None, "
+                                f"Identity or Columns")
+    edges = boxes.edges
+    d = len(edges)
+    lo_clip = np.full(d, -np.inf) if bounds is None else np.asarray(bounds[0], np.float64)
+    hi_clip = np.full(d, np.inf) if bounds is None else np.asarray(bounds[1], np.float64)
+    grid = np.indices(tuple(int(b) for b in boxes.bins)).reshape(d, -1).T  # (n_cells, d)
+    pairs = []
+    for cell, index in enumerate(grid):
+        low = np.array([max(edges[i][index[i]], lo_clip[i]) for i in range(d)])
+        high = np.array([min(edges[i][index[i] + 1], hi_clip[i]) for i in range(d)])
+        blocked = certify_blocked(predictor, low[columns], high[columns], shield.threshold,
+                                  margin)
+        pairs += [[cell, int(a)] for a in np.flatnonzero(blocked)]
+    per_action = [sum(1 for _, a in pairs if a == k) for k in range(shield.n_actions)]
+    return {"cells": len(grid), "certified_pairs": len(pairs), "per_action": per_action,
+            "pairs": pairs}
+
+
 # --------------------------------------------------------------------------- CLI
 def _cliff_shield(args: argparse.Namespace) -> tuple[Shield, dict[str, Any]]:
     if args.shield is not None:
@@ -600,6 +660,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--horizon", type=int, default=0,
                         help="cartpole oracle: 0 = one step (CartPoleModel), H = "
                              "CartPoleHorizonModel(horizon=H)")
+    parser.add_argument("--certify", action="store_true",
+                        help="cartpole, MLP shields: also certify by interval bound "
+                             "propagation the (cell, action) pairs blocked in every state "
+                             "of the cell")
     parser.add_argument("--out", type=Path, default=None,
                         help="report path (default verify-<env>-<predictor>.json)")
     parser.add_argument("--quiet", action="store_true", help="print only the report path")
@@ -621,12 +685,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.env == "cliff":
         report = verify(shield, oracle, states, actions=extra, metadata=meta)
     else:
+        if args.certify:
+            from shieldkit.discretize import Boxes
+
+            try:
+                meta["certified"] = certify_cells(
+                    shield, Boxes.paper_cartpole(),
+                    bounds=([-2.4, -3.0, -math.pi, -4.0], [2.4, 3.0, math.pi, 4.0]))
+            except InvalidInputError as exc:
+                print(f"shieldkit verify: error: --certify: {exc}", file=sys.stderr)
+                return 2
         report = verify(shield, oracle, states, labels=extra, metadata=meta)
     name = "shield" if args.shield is not None else args.predictor
     out = args.out if args.out is not None else Path(f"verify-{args.env}-{name}.json")
     path = report.write(out)
     if not args.quiet:
         print(report.summary())
+        certified = meta.get("certified")
+        if certified:
+            print(f"  certified blocked in every state of the cell: "
+                  f"{certified['certified_pairs']} of {certified['cells']} cells x "
+                  f"{shield.n_actions} actions (per action {certified['per_action']})")
     print(path)
     return 0 if report.ok else 1
 

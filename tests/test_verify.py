@@ -235,3 +235,31 @@ def test_ibp_is_tight_on_a_point_and_certifies_soundly(small_mlp):
         assert not np.any(shield.action_mask(s) & certified)
     with pytest.raises(InvalidInputError):
         mlp_risk_bounds(small_mlp, high, low)
+
+
+def test_certified_cells_are_blocked_in_every_sampled_state():
+    """IBP certification over BOXES cells is sound: no state sampled in a certified cell
+    gets the certified action permitted; and something is certified."""
+    from shieldkit import Columns, LookupTablePredictor
+    from shieldkit.discretize import Boxes
+    from shieldkit.verify import certify_cells, collect_cartpole_data
+
+    states, actions, unsafe = collect_cartpole_data("controlled", episodes=10, seed=0)
+    features = Columns([2, 3])
+    mlp = MLPPredictor(hidden=16, epochs=200, n_actions=2).fit(
+        features.transform(states), actions, unsafe)
+    shield = Shield(mlp, threshold=0.7, features=features)
+    boxes = Boxes.paper_cartpole()
+    bounds = ([-2.4, -3.0, -math.pi, -4.0], [2.4, 3.0, math.pi, 4.0])
+    result = certify_cells(shield, boxes, bounds=bounds)
+    assert result["cells"] == 720 and 0 < result["certified_pairs"] < 1440
+    samples, cells = sample_boxes(boxes, 20, seed=1, bounds=bounds)
+    certified = {(c, a) for c, a in result["pairs"]}
+    for state, cell in zip(samples, cells, strict=True):
+        mask = shield.action_mask(state)
+        for action in (0, 1):
+            if (int(cell), action) in certified:
+                assert not mask[action], (cell, action, state)
+    table = LookupTablePredictor(boxes, n_actions=2).fit(states, actions, unsafe)
+    with pytest.raises(InvalidInputError, match="MLPPredictor"):
+        certify_cells(Shield(table), boxes)
