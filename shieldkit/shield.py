@@ -176,7 +176,7 @@ class Shield:
             self.stats.predictor_failures += 1
             risk = np.full(self.n_actions, np.nan)
             return risk, np.zeros(self.n_actions, dtype=bool)
-        threshold = self.threshold
+        threshold = self._threshold
         if self.n_actions <= _FEW_ACTIONS:  # Python floats: cheaper than 4 numpy calls
             values = risk.tolist()
             if all(0.0 <= v <= threshold for v in values):  # False for NaN
@@ -233,7 +233,7 @@ class Shield:
         table = {}
         for obs, row in zip(observations.tolist(), risk, strict=True):
             row = _readonly(row.copy())
-            permitted = _readonly(row <= self.threshold)
+            permitted = _readonly(row <= self._threshold)
             passes = {a: (Decision(a, a, row, permitted, False, False) if permitted[a] else None)
                       for a in range(k)}
             table[obs] = (row, permitted, passes)
@@ -281,7 +281,7 @@ class Shield:
         if not valid.all():
             self.stats.predictor_failures += int((~valid).any(axis=1).sum())
             risk = np.where(valid, risk, np.nan)
-        return risk, valid & (risk <= self.threshold)
+        return risk, valid & (risk <= self._threshold)
 
     def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
                       preferences: Any = None, action_mask: Any = None) -> Decision:
