@@ -10,7 +10,7 @@ Two inference paths (see ``tests/benchmarks``, ``python -m shieldkit.bench``):
 - one state, every action (``risk``, the shield's per-step query): float64, six numpy
   calls (a matrix-vector product, an add, a tanh, a product, an add, a sigmoid), about
   5.7 µs for the 4 actions of a 4-190-1 network on the development machine (median,
-  ``docs/benchmarks.md``; torch eager: 19.8 µs);
+  ``docs/benchmarks.md``; torch eager: about 20 µs);
 - batches (``predict_proba``): float32, in blocks of ``_BLOCK_ROWS`` rows; the action's
   one-hot code is appended to the state so one matrix product computes the whole hidden
   pre-activation. Blocks keep the hidden layer in cache and keep every BLAS call small
