@@ -25,7 +25,13 @@ import numpy as np
 from shieldkit import _config
 from shieldkit._validation import check_int, check_probability, check_states
 from shieldkit.errors import InvalidInputError, NotFittedError
-from shieldkit.fallback import Fallback, FallbackCallable, least_risky, make_fallback
+from shieldkit.fallback import (
+    Fallback,
+    FallbackCallable,
+    FixedAction,
+    least_risky,
+    make_fallback,
+)
 from shieldkit.features import FeatureMap
 from shieldkit.persistence import read_archive, write_archive
 from shieldkit.predictors.base import EffectPredictor
@@ -127,9 +133,9 @@ class Shield:
         self.predictor = predictor
         self._threshold = check_probability(threshold, "threshold")
         self.fallback = make_fallback(fallback)
-        fixed = getattr(self.fallback, "action", None)
-        if fixed is not None and not 0 <= fixed < predictor.n_actions_:
-            raise InvalidInputError(f"fallback action == {fixed}, must be in "
+        if (isinstance(self.fallback, FixedAction)
+                and not 0 <= self.fallback.action < predictor.n_actions_):
+            raise InvalidInputError(f"fallback action == {self.fallback.action}, must be in "
                                     f"[0, {predictor.n_actions_})")
         self.features = features
         self.precompute = precompute
