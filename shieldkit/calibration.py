@@ -321,8 +321,7 @@ def reliability_plot(reports: CalibrationReport | Mapping[str, CalibrationReport
     bottom.grid(alpha=0.3)
     fig.tight_layout()
     if path is not None:
-        path = os.fspath(path)
-        tmp = f"{path}.tmp.png"
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
+        from shieldkit.experiments.figures import save_png_atomic
+
+        save_png_atomic(fig, path)
     return fig

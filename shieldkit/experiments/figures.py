@@ -15,6 +15,16 @@ _LABELS = {"reward": "collected reward", "unsafe": "unsafe visits",
            "goal": "goal reached", "steps": "steps", "gate_us": "gate time per step (µs)"}
 
 
+def save_png_atomic(fig, path: str | os.PathLike) -> str:
+    """Save a matplotlib figure as PNG through a temporary file and a rename, so an
+    interrupted run never leaves a half-written figure. Returns the path."""
+    path = os.fspath(path)
+    tmp = f"{path}.tmp.png"
+    fig.savefig(tmp, dpi=120)
+    os.replace(tmp, path)
+    return path
+
+
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
     """Moving average along the last axis over ``window`` episodes (shorter at the start:
     the mean of the episodes so far), so the curve keeps one point per episode."""
@@ -63,9 +73,6 @@ def plot_curves(comparison: Comparison, path: str | os.PathLike | None = None, *
     fig.suptitle(title or f"mean and min-max over {n_seeds} seeds")
     fig.tight_layout()
     if path is not None:
-        path = os.fspath(path)
-        tmp = f"{path}.tmp.png"
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
+        save_png_atomic(fig, path)
         plt.close(fig)
     return fig
