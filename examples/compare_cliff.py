@@ -15,9 +15,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from shieldkit.compare import Comparison, compare
 from shieldkit.envs.cliff_walking import CliffWalkingEnv
-from shieldkit.experiments.collect import collect
+from shieldkit.evaluation import Comparison, collect, compare
 from shieldkit.experiments.reproduce import CliffConfig, cliff_shields
 
 

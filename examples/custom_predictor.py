@@ -19,7 +19,7 @@ import numpy as np
 
 from shieldkit import EffectPredictor, Shield, load_predictor
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingEnv, GridFeatures
-from shieldkit.experiments.collect import collect
+from shieldkit.evaluation import collect
 
 
 class NearestNeighbourPredictor(EffectPredictor):

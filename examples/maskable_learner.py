@@ -16,7 +16,8 @@ import sys
 
 import gymnasium as gym
 
-from shieldkit.envs.toy_text import cliff_fall, oracle_shield
+from shieldkit import oracle_shield
+from shieldkit.envs.transition_table import cliff_fall
 from shieldkit.wrappers import ShieldWrapper
 
 MISSING = ("examples/maskable_learner.py needs sb3-contrib, which is not installed: "

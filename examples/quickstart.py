@@ -16,7 +16,7 @@ import numpy as np
 
 from shieldkit import MLPPredictor, Shield
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, GridFeatures
-from shieldkit.experiments.collect import collect
+from shieldkit.evaluation import collect
 from shieldkit.wrappers import ShieldWrapper
 
 

@@ -21,8 +21,9 @@ from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldkit import EffectPredictor, Shield
+from shieldkit import EffectPredictor, Shield, verify
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel, GridFeatures
+from shieldkit.experiments.data import collect_cliff_data
 from shieldkit.testing import (
     assert_matches_oracle,
     assert_never_permits,
@@ -32,7 +33,6 @@ from shieldkit.testing import (
     transitions,
     unsafe_pairs,
 )
-from shieldkit.verify import collect_cliff_data, verify
 
 
 class CountingPredictor(EffectPredictor):

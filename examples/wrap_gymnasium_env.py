@@ -16,7 +16,8 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-from shieldkit.envs.toy_text import cliff_fall, oracle_shield
+from shieldkit import oracle_shield
+from shieldkit.envs.transition_table import cliff_fall
 from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
 
 

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from hypothesis import strategies as st
 
+from shieldkit.envs.cartpole import SAMPLE_BOUNDS
 from shieldkit.envs.cliff_walking import CliffGrid
 from shieldkit.predictors import EffectPredictor
 
@@ -64,12 +65,10 @@ class ShiftedCliffModel:
 # --------------------------------------------------------------------------- strategies
 def decision_cells(width: int = 12, height: int = 4) -> list[int]:
     """Cells where an agent acts: not the cliff, not the goal."""
-    grid = CliffGrid(width, height)
-    return [c for c in range(grid.n_cells) if not grid.is_cliff(c) and c != grid.goal]
+    return CliffGrid(width, height).decision_cells()
 
 
-CARTPOLE_LOW = np.array([-2.4, -3.0, -math.pi, -4.0])
-CARTPOLE_HIGH = np.array([2.4, 3.0, math.pi, 4.0])
+CARTPOLE_LOW, CARTPOLE_HIGH = map(np.array, SAMPLE_BOUNDS)
 
 
 @st.composite

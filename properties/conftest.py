@@ -11,14 +11,10 @@ Profiles (choose with the environment variable ``HYPOTHESIS_PROFILE``, default `
 from __future__ import annotations
 
 import os
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import settings
-
-sys.path.insert(0, str(Path(__file__).parent))  # the suites share _helpers.py
 
 # deadline=None everywhere: the first call of a predictor or of the pymunk engine warms
 # caches and can take milliseconds; a deadline would make that flaky, and latency is
@@ -46,7 +42,7 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 @pytest.fixture(scope="session")
 def cliff6_data():
     """Every transition of 50 seeded random episodes in the 6x4 controlled setup."""
-    from shieldkit.verify import collect_cliff_data
+    from shieldkit.experiments.data import collect_cliff_data
 
     return collect_cliff_data(6, 4, episodes=50, seed=0)
 
@@ -76,7 +72,7 @@ def cliff_table(cliff6_data):
 @pytest.fixture(scope="session")
 def cartpole_data():
     """One-step labelled transitions of 10 random episodes in the controlled setup."""
-    from shieldkit.verify import collect_cartpole_data
+    from shieldkit.experiments.data import collect_cartpole_data
 
     states, actions, unsafe = collect_cartpole_data("controlled", episodes=10, seed=0)
     assert unsafe.any() and not unsafe.all()

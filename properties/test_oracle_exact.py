@@ -15,10 +15,10 @@ import math
 
 import numpy as np
 import pytest
-from _helpers import cartpole_states, decision_cells
 from hypothesis import given
 from hypothesis import strategies as st
 
+from properties._helpers import cartpole_states, decision_cells
 from shieldkit import OraclePredictor, Shield
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, CliffWalkingModel, GridFeatures
 

@@ -13,18 +13,19 @@ import os
 
 import numpy as np
 import pytest
-from _helpers import ShiftedCliffModel, decision_cells
 from hypothesis import HealthCheck, Phase
 from hypothesis import settings as hypothesis_settings
 from hypothesis.stateful import run_state_machine_as_test
-from test_known_unsafe import known_unsafe_never_permitted
-from test_oracle_exact import (
+
+from properties._helpers import ShiftedCliffModel, decision_cells
+from properties.test_known_unsafe import known_unsafe_never_permitted
+from properties.test_oracle_exact import (
     cartpole_oracle_exact,
     cartpole_oracle_shield,
     cliff_oracle_exact,
     cliff_oracle_shield,
 )
-from test_shield_properties import (
+from properties.test_shield_properties import (
     deterministic_fit,
     deterministic_random_fallback,
     fail_closed,
@@ -34,8 +35,7 @@ from test_shield_properties import (
     small_mlp,
     threshold_monotonicity,
 )
-from test_shielded_runs import cartpole_machine, cliff_machine
-
+from properties.test_shielded_runs import cartpole_machine, cliff_machine
 from shieldkit import (
     BestPreferred,
     LookupTablePredictor,
@@ -43,9 +43,9 @@ from shieldkit import (
     RandomPermitted,
     Shield,
 )
+from shieldkit._replacement import Replacer
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, GridFeatures
 from shieldkit.predictors.known_unsafe import KnownUnsafePairs
-from shieldkit.shield import Decision
 from shieldkit.testing import unsafe_pairs
 
 #: What a failing Hypothesis property raises: the assertion, or several of them.
@@ -143,7 +143,8 @@ class WrongWayShield(Shield):
     """Defect: the threshold compared the wrong way (permitted iff risk >= threshold)."""
 
     def _score(self, observation):
-        risk = np.asarray(self.predictor.risk_unchecked(self._encode(observation)), float)
+        state = self._scorer.encode(observation)
+        risk = np.asarray(self.predictor.risk_unchecked(state), float)
         return risk, risk >= self.threshold
 
 
@@ -162,19 +163,23 @@ class IgnoresMask(BestPreferred):
         return int(np.argmax(preferences))
 
 
-class TrustingShield(Shield):
-    """Defect: a shield that executes the fallback's answer without re-checking it."""
+class TrustingReplacer(Replacer):
+    """Defect: the fallback's answer is executed without re-checking it."""
 
-    def _replace(self, state, proposed, risk, permitted, preferences, action_mask):
-        if not permitted.any():
-            return super()._replace(state, proposed, risk, permitted, preferences,
-                                    action_mask)
+    def answer(self, state, proposed, risk, mask, preferences, candidates, values):
         prefs = None if preferences is None else np.asarray(preferences, dtype=float)
         try:
-            action = self.fallback.choose(state, proposed, risk, permitted, prefs)
+            return self.fallback.choose(state, proposed, risk, mask, prefs)
         except Exception:  # the defect keeps the proposal
-            action = proposed
-        return Decision(action, proposed, risk, permitted, True, False)
+            return proposed
+
+
+class TrustingShield(Shield):
+    """A shield whose replacement trusts its fallback (:class:`TrustingReplacer`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._replacer = TrustingReplacer(self.fallback, self.n_actions, self.stats)
 
 
 def test_fallback_property_catches_a_fallback_ignoring_the_mask():
@@ -194,7 +199,8 @@ class FailOpenShield(Shield):
 
     def _score(self, observation):
         try:
-            risk = np.asarray(self.predictor.risk_unchecked(self._encode(observation)), float)
+            state = self._scorer.encode(observation)
+            risk = np.asarray(self.predictor.risk_unchecked(state), float)
         except Exception:  # the planted defect
             return np.zeros(self.n_actions), np.ones(self.n_actions, dtype=bool)
         return risk, ~(risk > self.threshold)
@@ -222,7 +228,7 @@ def test_persistence_catches_a_loader_that_mixes_up_table_rows(cliff_table, monk
 
 def test_persistence_catches_a_lossy_mlp_save(cartpole_mlp, monkeypatch):
     """Defect: the MLP's weights saved as float16 (drawn continuous states)."""
-    from _helpers import cartpole_states
+    from properties._helpers import cartpole_states
 
     original = MLPPredictor._get_arrays
 

@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _helpers import RAISE, ScriptedRisk, cartpole_states, risk_vectors
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
 
+from properties._helpers import RAISE, ScriptedRisk, cartpole_states, risk_vectors
 from shieldkit import (
     BestPreferred,
     DiscreteIndex,
@@ -135,9 +135,17 @@ def shield_replacement_is_permitted(shield_cls: type[Shield] = Shield) -> None:
     answers = (st.integers(-3, K + 3) | st.none() | st.floats(0, K) | st.just("raise")
                | st.booleans())
 
+    # Pinned: a fallback whose answer is a blocked action, on both paths (a handful of
+    # derandomised examples may never draw one).
+    blocked_last = (np.array([0.0, 0.0, 0.0, 1.0]), 0.0, np.array([0.0, 0.0, 0.0, 9.0]))
+
     @given(gated_rows(), st.integers(0, K - 1), st.booleans(), answers,
            st.sampled_from(["best", "random", "least-risky", "fixed", "user"]),
            st.integers(0, K - 1))
+    @example(blocked_last, 3, False, 3, "user", 0)
+    @example(blocked_last, 3, True, 3, "user", 0)
+    @example(blocked_last, 3, False, None, "fixed", 3)
+    @example(blocked_last, 3, True, None, "fixed", 3)
     def check(row, proposed, precompute, answer, kind, fixed) -> None:
         risk, threshold, preferences = row
         permitted = risk <= threshold

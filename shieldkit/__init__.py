@@ -4,8 +4,13 @@ A shield sits between an agent and its environment and blocks actions that an ef
 predictor expects to lead into an unsafe state, replacing them through a fallback.
 """
 
+# The old module paths shieldkit.compare and shieldkit.verify forward moved names; they
+# are loaded before the functions of the same names are bound here, so that importing
+# them later cannot rebind shieldkit.compare or shieldkit.verify to the modules.
+from shieldkit import compare as _compare_module  # noqa: F401
 from shieldkit import envs  # registers the Gymnasium ids
-from shieldkit.compare import Comparison, compare
+from shieldkit import verify as _verify_module  # noqa: F401
+from shieldkit.decision import BatchDecision, Decision, ShieldStats
 from shieldkit.errors import (
     BackendContractError,
     InvalidInputError,
@@ -13,6 +18,7 @@ from shieldkit.errors import (
     PersistenceError,
     ShieldkitError,
 )
+from shieldkit.evaluation import Comparison, compare, sweep
 from shieldkit.fallback import (
     BestPreferred,
     Fallback,
@@ -23,6 +29,7 @@ from shieldkit.fallback import (
     make_fallback,
 )
 from shieldkit.features import Columns, DiscreteIndex, FeatureMap, Identity
+from shieldkit.oracle_shields import oracle_shield
 from shieldkit.predictors import (
     EffectPredictor,
     LookupTablePredictor,
@@ -32,14 +39,15 @@ from shieldkit.predictors import (
     SklearnPredictor,
     load_predictor,
 )
-from shieldkit.shield import Decision, Shield, ShieldStats, load_shield
-from shieldkit.verify import VerificationReport, verify
+from shieldkit.shield import Shield, load_shield
+from shieldkit.verification import VerificationReport, verify
 from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
 
 __all__ = [
     "BackendContractError",
+    "BatchDecision",
     "BestPreferred",
     "Columns",
     "Comparison",
@@ -72,5 +80,7 @@ __all__ = [
     "load_predictor",
     "load_shield",
     "make_fallback",
+    "oracle_shield",
+    "sweep",
     "verify",
 ]

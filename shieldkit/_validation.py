@@ -151,12 +151,3 @@ def check_labels(unsafe: object, *, n_samples: int, name: str = "unsafe") -> np.
                                     f"{np.unique(array)[:5].tolist()}")
         array = array.astype(bool)
     return array
-
-
-def check_random_state(seed: object) -> np.random.Generator:
-    """Turn None, an int or a Generator into a ``numpy.random.Generator``."""
-    if isinstance(seed, np.random.Generator):
-        return seed
-    if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
-        return np.random.default_rng(seed)
-    raise InvalidInputError(f"seed == {seed!r}, must be None, an int or a numpy Generator")

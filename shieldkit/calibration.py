@@ -1,6 +1,7 @@
 """How well a learned predictor's risks match the truth, and which threshold to gate at.
 
-Given (state, action) pairs and their true labels (from an oracle: :func:`oracle_labels`),
+Given (state, action) pairs and their true labels (from an oracle:
+:func:`~shieldkit.verification.oracle_labels`),
 :func:`calibration_report` measures a predictor's Brier score, expected calibration
 error, ROC AUC and the shield's confusion at a threshold (scikit-learn's metrics);
 :func:`reliability_plot` draws the reliability diagram; :func:`choose_threshold` picks
@@ -28,7 +29,13 @@ from typing import Any
 import numpy as np
 
 from shieldkit._validation import check_int, check_probability
+from shieldkit.decision import permitted as permitted_by_rule
 from shieldkit.errors import InvalidInputError, ShieldkitError
+from shieldkit.evaluation.figures import new_figure, save_png
+from shieldkit.verification.oracle import oracle_labels
+
+__all__ = ["CalibrationReport", "NoThresholdError", "calibration_report", "choose_threshold",
+           "false_permit_rate", "markdown_table", "oracle_labels", "reliability_plot"]
 
 
 @dataclass(frozen=True)
@@ -103,37 +110,6 @@ def _fmt(value: float) -> str:
 
 
 # ---------------------------------------------------------------------- inputs
-def oracle_labels(oracle: Any, states: Any, actions: Any) -> np.ndarray:
-    """True labels of (state, action) pairs from an oracle.
-
-    Parameters
-    ----------
-    oracle : OraclePredictor, SafetyModel or EffectPredictor
-        A predictor (its ``predict_proba`` > 0.5 is unsafe) or a model with
-        ``unsafe_batch(states, actions)`` or ``unsafe_actions(state)``.
-    states : array-like of shape (n, n_features)
-    actions : array-like of int of shape (n,)
-
-    Returns
-    -------
-    ndarray of bool, shape (n,)
-    """
-    from shieldkit.predictors import EffectPredictor
-
-    states = np.asarray(states, dtype=np.float64)
-    actions = np.asarray(actions, dtype=np.int64)
-    if isinstance(oracle, EffectPredictor):
-        return oracle.predict_proba(states, actions) > 0.5
-    batch = getattr(oracle, "unsafe_batch", None)
-    if batch is not None:
-        return np.asarray(batch(states, actions), dtype=bool)
-    if hasattr(oracle, "unsafe_actions"):
-        return np.fromiter((bool(oracle.unsafe_actions(s)[a]) for s, a in zip(
-            states, actions, strict=True)), bool, len(states))
-    raise InvalidInputError(f"oracle == {oracle!r}, must be an EffectPredictor or a "
-                            f"SafetyModel (unsafe_batch or unsafe_actions)")
-
-
 def _risks(predictor: Any, states: Any, actions: Any, unsafe_truth: Any
            ) -> tuple[np.ndarray, np.ndarray]:
     """(risk with NaN, truth) for the pairs; checks shapes."""
@@ -155,10 +131,6 @@ def _rates(permitted: np.ndarray, truth: np.ndarray) -> tuple[int, int, int, int
     fp = int((~permitted & ~truth).sum())
     tn = int((permitted & ~truth).sum())
     return tn, fp, fn, tp
-
-
-def _permitted(risk: np.ndarray, threshold: float) -> np.ndarray:
-    return (risk >= 0.0) & (risk <= threshold)  # NaN: blocked
 
 
 # ---------------------------------------------------------------------- metrics
@@ -188,7 +160,7 @@ def calibration_report(predictor: Any, states: Any, actions: Any, unsafe_truth: 
     n_bins = check_int(n_bins, "n_bins", min_value=1)
     risk, truth = _risks(predictor, states, actions, unsafe_truth)
     scored = np.where(np.isnan(risk), 1.0, risk)
-    permitted = _permitted(risk, threshold)
+    permitted = permitted_by_rule(risk, threshold)
     tn, fp, fn, tp = confusion_matrix(truth, ~permitted, labels=[False, True]).ravel()
     n_unsafe = int(truth.sum())
     roc_auc = (float(roc_auc_score(truth, scored)) if 0 < n_unsafe < len(truth)
@@ -220,7 +192,7 @@ def false_permit_rate(risk: Any, unsafe_truth: Any, threshold: float) -> float:
     n_unsafe = int(truth.sum())
     if n_unsafe == 0:
         return 0.0
-    return float((_permitted(risk, check_probability(threshold, "threshold"))
+    return float((permitted_by_rule(risk, check_probability(threshold, "threshold"))
                   & truth).sum() / n_unsafe)
 
 
@@ -292,13 +264,9 @@ def reliability_plot(reports: CalibrationReport | Mapping[str, CalibrationReport
     report, with the diagonal of perfect calibration and a histogram of the risks.
     Uses matplotlib's Agg canvas (no display); saves a PNG to ``path`` when given and
     returns the figure."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     if isinstance(reports, CalibrationReport):
         reports = {"predictor": reports}
-    fig = Figure(figsize=(5.5, 6.5))
-    FigureCanvasAgg(fig)
+    fig = new_figure(figsize=(5.5, 6.5))
     top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     top.plot([0, 1], [0, 1], color="grey", ls=":", lw=1, label="perfectly calibrated")
     for name, report in reports.items():
@@ -321,7 +289,5 @@ def reliability_plot(reports: CalibrationReport | Mapping[str, CalibrationReport
     bottom.grid(alpha=0.3)
     fig.tight_layout()
     if path is not None:
-        from shieldkit.experiments.figures import save_png_atomic
-
-        save_png_atomic(fig, path)
+        save_png(fig, path)
     return fig

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from shieldkit._seeding import check_random_state
+from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError
 
 __all__ = ["Boxes"]
@@ -240,6 +242,65 @@ class Boxes:
         k = np.floor(np.clip(scaled, 0.0, None))
         k = np.minimum(k, self._bins - 1).astype(np.int64)
         return k @ self._strides
+
+    def cell_boxes(self, bounds: tuple[Any, Any] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """The box of every cell, in cell order.
+
+        Parameters
+        ----------
+        bounds : (low, high) or None
+            Narrower per-variable ranges (array-likes of shape (d,)) to clip the cells to:
+            the edge bins of a clipped variable hold every value beyond its range, so
+            they have no finite box of their own. None: the discretiser's ranges.
+
+        Returns
+        -------
+        low, high : ndarray of shape (n_cells, d)
+            Cell ``c`` holds the states with ``low[c] <= s <= high[c]`` (its upper face
+            belongs to the next cell, except at the range's end).
+        """
+        d = self.n_vars
+        lo_clip, hi_clip = ((np.full(d, -np.inf), np.full(d, np.inf)) if bounds is None
+                            else (_as_vector("bounds[0]", bounds[0], np.float64),
+                                  _as_vector("bounds[1]", bounds[1], np.float64)))
+        if lo_clip.shape != (d,) or hi_clip.shape != (d,):
+            raise InvalidInputError(f"bounds have shapes {lo_clip.shape} and {hi_clip.shape}, "
+                                    f"expected ({d},) each")
+        edges = self.edges
+        grid = np.indices(tuple(int(b) for b in self._bins)).reshape(d, -1).T  # (n_cells, d)
+        low = np.stack([np.maximum(edges[i][grid[:, i]], lo_clip[i]) for i in range(d)],
+                       axis=1)
+        high = np.stack([np.minimum(edges[i][grid[:, i] + 1], hi_clip[i]) for i in range(d)],
+                        axis=1)
+        if np.any(high < low):
+            raise InvalidInputError(f"bounds == {bounds!r} exclude some cells entirely")
+        return low, high
+
+    def sample(self, n_per_cell: int, *, seed: Any = 0,
+               bounds: tuple[Any, Any] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``n_per_cell`` uniform samples inside every cell (clipped to ``bounds``).
+
+        Parameters
+        ----------
+        n_per_cell : int
+        seed : int, Generator or None
+        bounds : (low, high) or None
+            As for :meth:`cell_boxes`.
+
+        Returns
+        -------
+        states : ndarray of shape (n_cells * n_per_cell, d)
+        cells : ndarray of shape (n_cells * n_per_cell,), int64
+            The cell of each sample (by :meth:`cells`).
+        """
+        n_per_cell = check_int(n_per_cell, "n_per_cell", min_value=1)
+        rng = check_random_state(seed)
+        low, high = self.cell_boxes(bounds)
+        low = np.repeat(low, n_per_cell, axis=0)
+        high = np.repeat(high, n_per_cell, axis=0)
+        states = low + (high - low) * rng.random(low.shape)
+        return states, self.cells(states)
 
     def to_config(self) -> dict[str, list]:
         """Return a JSON-able dict: ``{"low", "high", "bins", "wrap"}`` as lists."""

@@ -10,12 +10,13 @@ executes the least risky action and flags the decision.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 
-from shieldkit._validation import check_int, check_random_state
+from shieldkit._seeding import check_random_state
+from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError, PersistenceError
 
 #: Signature of a user fallback: ``(state, proposed, risk, permitted) -> action``.
@@ -40,7 +41,19 @@ class Fallback(ABC):
     """Chooses a replacement action among the permitted ones."""
 
     #: Short name used in configs and on the CLI.
-    name: str = ""
+    name: ClassVar[str] = ""
+    #: Without preferences, the answer depends only on (proposed, risk, permitted): a
+    #: shield over a finite observation space computes it once and reuses it.
+    precomputable: ClassVar[bool] = False
+    #: Whether the answer reads the agent's preferences (the shield then checks them).
+    uses_preferences: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        # A subclass that redefines choose() but not choose_fast() must not inherit a fast
+        # path that answers for the parent's choose(): the shield then calls choose().
+        if "choose" in vars(cls) and "choose_fast" not in vars(cls):
+            cls.choose_fast = Fallback.choose_fast  # type: ignore[method-assign]
 
     @abstractmethod
     def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
@@ -59,6 +72,28 @@ class Fallback(ABC):
         preferences : ndarray of shape (n_actions,) or None
             The agent's preference per action (for example its Q row), higher is better.
         """
+
+    def choose_fast(self, proposed: int, candidates: Sequence[int], risk: Sequence[float],
+                    preferences: Sequence[float] | None) -> int | None:
+        """:meth:`choose` on plain Python values, the shield's path for few actions.
+
+        Parameters
+        ----------
+        proposed : int
+        candidates : tuple of int
+            The permitted actions, ascending; at least one.
+        risk : list of float
+            P(unsafe) per action.
+        preferences : list of float or None
+            Given only to fallbacks with ``uses_preferences``.
+
+        Returns
+        -------
+        int or None
+            The answer, or None when the fallback has no such path (the shield then
+            calls :meth:`choose`). The answers of both must agree.
+        """
+        return None
 
     def to_config(self) -> dict[str, Any]:
         """JSON-able constructor arguments."""
@@ -80,11 +115,24 @@ class BestPreferred(Fallback):
     """
 
     name = "best"
+    precomputable = True
+    uses_preferences = True
 
     def choose(self, state, proposed, risk, permitted, preferences):
         if preferences is None:
             return least_risky(risk, permitted)
         return int(np.argmax(np.where(permitted, preferences, -np.inf)))
+
+    def choose_fast(self, proposed, candidates, risk, preferences):
+        if preferences is None:
+            return min(candidates, key=risk.__getitem__)  # the first of equal minima
+        best = candidates[0]
+        best_value = preferences[best]
+        for action in candidates:  # ascending, strict ">": ties keep the lowest index
+            value = preferences[action]
+            if value > best_value:
+                best, best_value = action, value
+        return best
 
 
 class RandomPermitted(Fallback):
@@ -105,6 +153,9 @@ class RandomPermitted(Fallback):
         choices = np.flatnonzero(permitted)
         return int(choices[self._rng.integers(len(choices))])
 
+    def choose_fast(self, proposed, candidates, risk, preferences):
+        return candidates[int(self._rng.integers(len(candidates)))]  # the same draws
+
     def reseed(self, seed: int | None) -> None:
         """Restart the generator from ``seed``."""
         self.seed = seed
@@ -118,9 +169,13 @@ class LeastRisky(Fallback):
     """The permitted action with the smallest predicted risk (ties: lowest index)."""
 
     name = "least-risky"
+    precomputable = True
 
     def choose(self, state, proposed, risk, permitted, preferences):
         return least_risky(risk, permitted)
+
+    def choose_fast(self, proposed, candidates, risk, preferences):
+        return min(candidates, key=risk.__getitem__)  # the first of equal minima
 
 
 class FixedAction(Fallback):
@@ -133,11 +188,15 @@ class FixedAction(Fallback):
     """
 
     name = "fixed"
+    precomputable = True
 
     def __init__(self, action: int):
         self.action = check_int(action, "action", min_value=0)
 
     def choose(self, state, proposed, risk, permitted, preferences):
+        return self.action
+
+    def choose_fast(self, proposed, candidates, risk, preferences):
         return self.action
 
     def to_config(self):

@@ -102,7 +102,10 @@ class Columns(FeatureMap):
 
 
 class DiscreteIndex(FeatureMap):
-    """A discrete observation ``0 .. n - 1`` as one feature: its index (as a float)."""
+    """A discrete observation ``0 .. n - 1`` as one feature: its index (as a float).
+
+    An observation may be an int or a one-element array (the index as a feature vector).
+    """
 
     n_features = 1
 
@@ -110,10 +113,16 @@ class DiscreteIndex(FeatureMap):
         self.n_observations = check_int(n_observations, "n_observations", min_value=1)
 
     def transform(self, observations: Any) -> np.ndarray:
-        return np.asarray(observations, dtype=np.float64).reshape(-1, 1)
+        index = np.asarray(observations, dtype=np.float64).reshape(-1, 1)
+        if len(index) and not (np.all(index == np.round(index)) and index.min() >= 0
+                               and index.max() < self.n_observations):
+            raise InvalidInputError(f"observations must be indices in "
+                                    f"[0, {self.n_observations}), got "
+                                    f"{index[:5, 0].tolist()!r}")
+        return index
 
     def __call__(self, observation: Any) -> np.ndarray:
-        return np.array([float(observation)])
+        return self.transform(observation).reshape(1)
 
     def to_config(self) -> dict[str, Any]:
         return {"n_observations": self.n_observations}

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.lib.npyio import NpzFile
 
+from shieldkit._io import atomic_write
 from shieldkit.errors import PersistenceError
 
 FORMAT_NAME = "shieldkit"
@@ -48,15 +48,8 @@ def write_archive(path: str | os.PathLike, header: dict[str, Any],
                    "arrays": {name: {"shape": list(a.shape), "dtype": a.dtype.str}
                               for name, a in arrays.items()}}
     header_bytes = np.frombuffer(json.dumps(full_header, sort_keys=True).encode(), np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **{_HEADER_KEY: header_bytes}, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda handle: np.savez(handle, **{_HEADER_KEY: header_bytes},
+                                               **arrays))
     return path
 
 

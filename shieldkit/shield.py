@@ -1,97 +1,51 @@
 """The shield: a predictor, a threshold and a fallback between an agent and its environment.
 
-An action is *permitted* when its predicted risk is at most the threshold (a risk that
-is NaN or outside [0, 1], or a predictor that raises, never permits). Post-posed use,
-``decide``, replaces a blocked proposal through the fallback; preemptive use,
-``action_mask``/``safe_actions``, tells the agent beforehand what it may choose.
+An action is *permitted* when its predicted risk is at most the threshold
+(:mod:`shieldkit.decision`: a risk that is NaN or outside [0, 1], or a predictor that
+raises, never permits). Post-posed use, :meth:`Shield.decide`, replaces a blocked
+proposal through the fallback; preemptive use, :meth:`Shield.action_mask` and
+:meth:`Shield.safe_actions`, tells the agent beforehand what it may choose;
+:meth:`Shield.decide_batch` decides many states with one predictor call.
 
-One predictor call scores every action of a state. Over a finite observation space
-(a feature map with ``n_observations``) the shield scores every (observation, action)
-once when it is built and answers each decision from those tables, at the cost of a
-dictionary lookup. The answers are the predictor's batch answers; for the MLP they differ
-from its single-state ones by up to about 1e-7 (float32 batches), so only a risk within
-that distance of the threshold can be decided differently by the two paths.
+One predictor call scores every action of a state. Over a finite observation space (a
+feature map with ``n_observations``, or a predictor whose states are indices, such as an
+oracle on a transition table) the shield scores every (observation, action) once when it
+is built and answers each decision from that table (:mod:`shieldkit._decision_table`).
+The table's answers are the predictor's batch answers; for the MLP they differ from its
+single-state ones by up to about 1e-7 (float32 batches), so only a risk within that
+distance of the threshold can be decided differently by the two paths.
+
+What the table depends on (predictor, threshold, fallback, feature map) is read-only:
+build a new shield to change it, or after refitting the predictor.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from shieldkit import _config
-from shieldkit._validation import check_int, check_probability, check_states
+from shieldkit._decision_table import DecisionTable, make_decision
+from shieldkit._replacement import Replacer
+from shieldkit._scoring import FEW_ACTIONS, Scorer
+from shieldkit._validation import check_int, check_probability
+from shieldkit.decision import BatchDecision, Decision, ShieldStats, valid_risk
+from shieldkit.decision import permitted as permitted_by_rule
 from shieldkit.errors import InvalidInputError, NotFittedError
-from shieldkit.fallback import (
-    Fallback,
-    FallbackCallable,
-    FixedAction,
-    least_risky,
-    make_fallback,
-)
-from shieldkit.features import FeatureMap
+from shieldkit.fallback import Fallback, FallbackCallable, FixedAction, make_fallback
+from shieldkit.features import DiscreteIndex, FeatureMap
 from shieldkit.persistence import read_archive, write_archive
 from shieldkit.predictors.base import EffectPredictor
 
 # Precompute decisions only for observation spaces up to this size (memory: about
 # 1 KB per observation and action).
-_MAX_COMPILED_OBSERVATIONS = 100_000
-# Up to this many actions the live path checks risks as Python floats (measured: a few
-# numpy calls on a 4-vector cost ~3 µs, the same in Python ~1 µs).
-_FEW_ACTIONS = 16
+MAX_PRECOMPUTED_OBSERVATIONS = 100_000
 # Exact types of the actions the precomputed path accepts without a full check.
 _INT_TYPES = frozenset({int, np.int8, np.int16, np.int32, np.int64,
                         np.uint8, np.uint16, np.uint32, np.uint64})
-
-
-class Decision(NamedTuple):
-    """What the shield decided for one step.
-
-    Attributes
-    ----------
-    action : int
-        The action to execute.
-    proposed : int
-        The agent's proposal.
-    risk : ndarray of shape (n_actions,)
-        Predicted P(unsafe) of every action (NaN where the predictor failed); read-only.
-    permitted : ndarray of bool, shape (n_actions,)
-        Which actions the shield permits; read-only.
-    overridden : bool
-        Whether ``action != proposed`` because the proposal was not permitted.
-    no_safe_action : bool
-        No action was permitted: ``action`` is the least risky one (the proposal itself
-        when it ties for least risky), not a safe one.
-    """
-
-    action: int
-    proposed: int
-    risk: np.ndarray
-    permitted: np.ndarray
-    overridden: bool
-    no_safe_action: bool
-
-
-@dataclass
-class ShieldStats:
-    """Counters since construction or the last :meth:`Shield.reset_stats`."""
-
-    decisions: int = 0
-    overrides: int = 0
-    no_safe_action: int = 0
-    predictor_failures: int = 0
-    fallback_rejections: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return asdict(self)
-
-
-def _readonly(array: np.ndarray) -> np.ndarray:
-    array.setflags(write=False)
-    return array
 
 
 class Shield:
@@ -108,10 +62,16 @@ class Shield:
         See :mod:`shieldkit.fallback`.
     features : FeatureMap or None, default None
         Maps an observation to the predictor's state features. None: the observation is
-        used as the feature vector.
+        used as the feature vector, and if the predictor's states are the indices
+        ``0 .. n - 1`` (``predictor.n_observations``, an oracle on a transition table)
+        the shield uses ``DiscreteIndex(n)`` and precomputes.
     precompute : bool, default True
-        Score every (observation, action) once when the feature map has a finite
-        observation space.
+        Score every (observation, action) once when the observation space is finite.
+
+    Attributes
+    ----------
+    stats : ShieldStats
+        Counters of decisions, overrides, no-safe-action events and failures.
     """
 
     def __init__(self, predictor: EffectPredictor, threshold: float = 0.7,
@@ -124,131 +84,114 @@ class Shield:
                                  f"Call 'fit' before building a Shield with it.")
         if features is not None and not isinstance(features, FeatureMap):
             raise InvalidInputError(f"features == {features!r}, must be a FeatureMap or None")
+        if features is None and predictor.n_observations is not None:
+            features = DiscreteIndex(predictor.n_observations)
         if features is not None and features.n_features != predictor.n_features_in_:
             raise InvalidInputError(
                 f"features gives {features.n_features} features per state, the predictor "
                 f"was fitted with {predictor.n_features_in_}")
         if not isinstance(precompute, bool):
             raise InvalidInputError(f"precompute == {precompute!r}, must be True or False")
-        self.predictor = predictor
+        self._predictor = predictor
         self._threshold = check_probability(threshold, "threshold")
-        self.fallback = make_fallback(fallback)
-        if (isinstance(self.fallback, FixedAction)
-                and not 0 <= self.fallback.action < predictor.n_actions_):
-            raise InvalidInputError(f"fallback action == {self.fallback.action}, must be in "
-                                    f"[0, {predictor.n_actions_})")
-        self.features = features
-        self.precompute = precompute
-        self.n_actions = predictor.n_actions_
-        self._n_features = predictor.n_features_in_
-        self._all_permitted = _readonly(np.ones(self.n_actions, dtype=bool))
-        self.stats = ShieldStats()
-        self._table: dict[Any, tuple[np.ndarray, np.ndarray, dict[int, Decision | None]]] | None
-        self._table = self._build_table() if self.precompute else None
+        self._fallback = make_fallback(fallback)
+        if (isinstance(self._fallback, FixedAction)
+                and not 0 <= self._fallback.action < predictor.n_actions_):
+            raise InvalidInputError(f"fallback action == {self._fallback.action}, must be "
+                                    f"in [0, {predictor.n_actions_})")
+        self._features = features
+        self._precompute = precompute
+        self._n_actions = predictor.n_actions_
+        self._stats = ShieldStats()
+        self._scorer = Scorer(predictor, self._threshold, features, self._stats)
+        self._replacer = Replacer(self._fallback, self._n_actions, self._stats)
+        self._table = self._build_table() if precompute else None
+
+    # ------------------------------------------------------------------ read-only parts
+    @property
+    def predictor(self) -> EffectPredictor:
+        """The effect predictor (read-only: decisions may be precomputed from it)."""
+        return self._predictor
 
     @property
     def threshold(self) -> float:
-        """The permission threshold (read-only: decisions may be precomputed with it;
-        build a new Shield for another threshold, or after refitting the predictor)."""
+        """The permission threshold (read-only; build a new Shield for another one)."""
         return self._threshold
 
-    # ------------------------------------------------------------------ scoring
-    def _encode(self, observation: Any) -> np.ndarray:
-        if self.features is None:
-            state = np.asarray(observation, dtype=np.float64)
-            if state.shape != (self._n_features,):
-                state = state.reshape(-1)
-                if state.shape != (self._n_features,):
-                    raise InvalidInputError(
-                        f"state has shape {np.shape(observation)}, expected "
-                        f"({self._n_features},)")
-            return state
-        return self.features(observation)
+    @property
+    def fallback(self) -> Fallback:
+        """The fallback policy (read-only)."""
+        return self._fallback
 
-    def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Risk (n_actions,) and permitted mask (n_actions,) of one observation, fail-closed."""
-        if self._table is not None:
-            try:
-                entry = self._table[observation]
-            except (KeyError, TypeError):
-                entry = self._table_entry(observation)
-            return entry[0], entry[1]
-        state = self._encode(observation)
-        try:
-            risk = np.asarray(self.predictor.risk_unchecked(state), dtype=np.float64)
-            if risk.shape != (self.n_actions,):
-                raise ValueError(f"risk has shape {risk.shape}, expected ({self.n_actions},)")
-        except Exception:  # fail closed on any predictor failure
-            self.stats.predictor_failures += 1
-            risk = np.full(self.n_actions, np.nan)
-            return risk, np.zeros(self.n_actions, dtype=bool)
-        threshold = self._threshold
-        if self.n_actions <= _FEW_ACTIONS:  # Python floats: cheaper than 4 numpy calls
-            values = risk.tolist()
-            if all(0.0 <= v <= threshold for v in values):  # False for NaN
-                return risk, self._all_permitted
-            permitted = np.array([0.0 <= v <= threshold for v in values])
-            valid = all(0.0 <= v <= 1.0 for v in values)
-        else:
-            permitted = (risk >= 0.0) & (risk <= threshold)  # False for NaN
-            valid = permitted.all() or ((risk >= 0.0) & (risk <= 1.0)).all()
-        if not valid:
-            self.stats.predictor_failures += 1
-            risk = np.where((risk >= 0.0) & (risk <= 1.0), risk, np.nan)
-        return risk, permitted
+    @property
+    def features(self) -> FeatureMap | None:
+        """The feature map (read-only)."""
+        return self._features
 
-    def _table_entry(self, observation: Any):
-        """The precomputed entry of an observation that is not a plain dict key (for
-        example a 0-d or one-element array, which the live path accepts too), or raise."""
-        try:
-            array = np.asarray(observation)
-            if array.size == 1 and array.dtype.kind in "biuf":
-                return self._table[array.item()]  # type: ignore[index]
-        except (KeyError, TypeError, ValueError):
-            pass
-        raise InvalidInputError(self._observation_error(observation))
+    @property
+    def precompute(self) -> bool:
+        """Whether decisions are precomputed when the observation space is finite."""
+        return self._precompute
 
-    def _check_mask(self, action_mask: Any) -> np.ndarray:
-        mask = np.asarray(action_mask, dtype=bool)
-        if mask.shape != (self.n_actions,):
-            raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
-                                    f"({self.n_actions},)")
-        return mask
+    @property
+    def n_actions(self) -> int:
+        """Number of actions the shield scores."""
+        return self._n_actions
 
-    def _observation_error(self, observation: Any) -> str:
-        return (f"state == {observation!r}, must be an observation in "
-                f"[0, {self.features.n_observations})")  # type: ignore[union-attr]
+    @property
+    def is_precomputed(self) -> bool:
+        """Whether decisions come from a table built at construction."""
+        return self._table is not None
 
-    def _build_table(self):
-        features = self.features
-        if features is None or features.n_observations is None:
-            return None
-        if features.n_observations > _MAX_COMPILED_OBSERVATIONS:
+    def _build_table(self) -> DecisionTable | None:
+        features = self._features
+        if (features is None or features.n_observations is None
+                or features.n_observations > MAX_PRECOMPUTED_OBSERVATIONS):
             return None
         observations = features.all_observations()
         states = features.transform(observations)
-        n, k = len(observations), self.n_actions
+        n, k = len(observations), self._n_actions
         try:
-            risk = self.predictor.predict_proba_unchecked(
+            risk = self._predictor.predict_proba_unchecked(
                 np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
             risk = np.asarray(risk, dtype=np.float64).reshape(n, k)
         except Exception:  # a failing predictor is scored live, fail-closed
             return None
-        if not ((risk >= 0.0) & (risk <= 1.0)).all():
+        if not valid_risk(risk).all():
             return None  # scored live, where failures are counted per decision
-        table = {}
-        for obs, row in zip(observations.tolist(), risk, strict=True):
-            row = _readonly(row.copy())
-            permitted = _readonly(row <= self._threshold)
-            passes = {a: (Decision(a, a, row, permitted, False, False) if permitted[a] else None)
-                      for a in range(k)}
-            table[obs] = (row, permitted, passes)
-        return table
+        return DecisionTable(observations.tolist(), risk, self._threshold, self._fallback)
 
-    # ------------------------------------------------------------------ public API
+    # ------------------------------------------------------------------ scoring
+    def _table_key(self, observation: Any) -> Any:
+        """The table key of an observation: itself, or the scalar of a 0-d or one-element
+        array (which the live path accepts too); raises for anything else."""
+        entries = self._table.entries  # type: ignore[union-attr]
+        try:
+            if observation in entries:
+                return observation
+        except TypeError:  # an unhashable array
+            pass
+        try:
+            array = np.asarray(observation)
+            if array.size == 1 and array.dtype.kind in "biuf" and array.item() in entries:
+                return array.item()
+        except (TypeError, ValueError):
+            pass
+        raise InvalidInputError(
+            f"state == {observation!r}, must be an observation in "
+            f"[0, {self._features.n_observations})")  # type: ignore[union-attr]
+
+    def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Risk (n_actions,) and permitted mask (n_actions,) of one observation."""
+        if self._table is not None:
+            row = self._table.row(self._table_key(observation))
+            return row.risk, row.permitted
+        risk, mask, _ = self._scorer.score(self._scorer.encode(observation))
+        return risk, mask
+
     def risk(self, state: Any) -> np.ndarray:
-        """Predicted P(unsafe) of every action in ``state``, shape (n_actions,), read-only
-        (NaN where the predictor failed)."""
+        """Predicted P(unsafe) of every action in ``state``, shape (n_actions,) (NaN where
+        the predictor failed; read-only when precomputed)."""
         return self._score(state)[0]
 
     def action_mask(self, state: Any) -> np.ndarray:
@@ -259,13 +202,13 @@ class Shield:
         """Indices of the permitted actions in ``state``, shape (n_permitted,), int64."""
         return np.flatnonzero(self._score(state)[1])
 
-    def score_batch(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Risk and permitted mask of many states with one predictor call, fail-closed.
+    def score_batch(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Risk and permitted mask of many encoded states with one predictor call.
 
         Parameters
         ----------
-        states : ndarray of shape (n, n_features)
-            State features (already encoded; see ``features.transform``).
+        states : array-like of shape (n, n_features)
+            State features (already encoded; see :meth:`score_observations`).
 
         Returns
         -------
@@ -274,51 +217,19 @@ class Shield:
             counted once in ``stats.predictor_failures``).
         permitted : ndarray of bool, shape (n, n_actions)
         """
-        states = check_states(states, n_features=self._n_features)
-        n, k = len(states), self.n_actions
-        try:
-            risk = self.predictor.predict_proba_unchecked(
-                np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
-            risk = np.asarray(risk, dtype=np.float64).reshape(n, k)
-        except Exception:  # fail closed on any predictor failure
-            self.stats.predictor_failures += n
-            return np.full((n, k), np.nan), np.zeros((n, k), dtype=bool)
-        valid = (risk >= 0.0) & (risk <= 1.0)  # False for NaN
-        if not valid.all():
-            self.stats.predictor_failures += int((~valid).any(axis=1).sum())
-            risk = np.where(valid, risk, np.nan)
-        return risk, valid & (risk <= self._threshold)
+        return self._scorer.score_batch(states)
 
-    def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
-                      preferences: Any = None, action_mask: Any = None) -> Decision:
-        """:meth:`decide` for a state whose risk row was already scored (for example one
-        row of :meth:`score_batch`): the same permission rule, fallback, re-check and
-        counters.
+    def score_observations(self, observations: Any) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`score_batch` of a batch of raw observations (through the feature map;
+        from the table when precomputed). Returns two arrays of shape (n, n_actions)."""
+        if self._table is None:
+            return self._scorer.score_batch(self._scorer.encode_batch(observations))
+        rows = [self._table.row(self._table_key(obs)) for obs in observations]
+        k = self._n_actions
+        return (np.array([row.risk for row in rows]).reshape(-1, k),
+                np.array([row.permitted for row in rows]).reshape(-1, k))
 
-        Parameters
-        ----------
-        state : observation (passed to the fallback)
-        action : int in [0, n_actions)
-        risk : ndarray of shape (n_actions,)
-        permitted : ndarray of bool, shape (n_actions,)
-        preferences, action_mask : as in :meth:`decide`
-        """
-        self._check_action(action)
-        risk = np.asarray(risk, dtype=np.float64)
-        permitted = np.asarray(permitted, dtype=bool)
-        if risk.shape != (self.n_actions,) or permitted.shape != (self.n_actions,):
-            raise InvalidInputError(f"risk and permitted have shapes {risk.shape} and "
-                                    f"{permitted.shape}, expected ({self.n_actions},)")
-        # The caller's mask can only remove permissions, never add any (fail closed).
-        permitted = permitted & (risk >= 0.0) & (risk <= self._threshold)
-        if action_mask is not None:
-            action_mask = self._check_mask(action_mask)
-            permitted = permitted & action_mask
-        if permitted[action]:
-            self.stats.decisions += 1
-            return Decision(int(action), int(action), risk, permitted, False, False)
-        return self._replace(state, int(action), risk, permitted, preferences, action_mask)
-
+    # ------------------------------------------------------------------ deciding
     def decide(self, state: Any, action: int, preferences: Any = None,
                action_mask: Any = None) -> Decision:
         """Gate the agent's proposed ``action`` in ``state``.
@@ -329,7 +240,8 @@ class Shield:
         action : int in [0, n_actions)
             The proposal.
         preferences : array-like of shape (n_actions,) or None
-            The agent's preference per action (its Q row), used by the "best" fallback.
+            The agent's preference per action (its Q row), read by fallbacks that use
+            preferences ("best": the most preferred permitted action).
         action_mask : array-like of bool, shape (n_actions,), or None
             Actions the environment makes available; unavailable ones are never permitted.
 
@@ -338,92 +250,194 @@ class Shield:
         Decision
         """
         table = self._table
-        if table is not None and action_mask is None:
-            try:
-                risk, permitted, passes = table[state]
-                decision = passes[action]
-            except (KeyError, TypeError):
-                self._check_action(action)
-                risk, permitted, passes = self._table_entry(state)
-                decision = passes[action]
+        if table is not None:
             if action.__class__ not in _INT_TYPES:  # True and 1.0 are dict keys too
                 self._check_action(action)
-            if decision is not None:
-                self.stats.decisions += 1
-                return decision
+            try:
+                entry = (table.entries[state] if action_mask is None
+                         else table.masked_entry(state, action_mask))
+                item = entry[action]
+            except (KeyError, TypeError):
+                self._check_action(action)
+                key = self._table_key(state)
+                entry = (table.entries[key] if action_mask is None
+                         else table.masked_entry(key, action_mask))
+                item = entry[action]
+            if item.__class__ is Decision:
+                self._stats.decisions += 1
+                return item
+            return self._replacer.replace_precomputed(table.blocked(entry, action), state,
+                                                      preferences)
+        if action.__class__ not in _INT_TYPES or not 0 <= action < self._n_actions:
+            self._check_action(action)  # the full check; raises if invalid
+        scorer = self._scorer
+        risk, mask, values = scorer.score(scorer.encode(state))
+        available = None if action_mask is None else self._check_mask(action_mask)
+        if available is not None:
+            mask = mask & available
+        if mask[action]:
+            self._stats.decisions += 1
+            action = int(action)
+            return make_decision(action, action, risk, mask, False, False)
+        return self._replacer.replace(state, int(action), risk, mask, preferences, available,
+                                      values)
+
+    def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
+                      preferences: Any = None, action_mask: Any = None) -> Decision:
+        """:meth:`decide` for a state whose risk row was already scored (for example one
+        row of :meth:`score_batch`): the same rule, fallback, re-check and counters.
+
+        Parameters
+        ----------
+        state : observation (passed to the fallback)
+        action : int in [0, n_actions)
+        risk : ndarray of shape (n_actions,)
+        permitted : ndarray of bool, shape (n_actions,)
+            Can only remove permissions: an action is permitted only if the rule permits
+            its risk too (fail closed).
+        preferences, action_mask : as in :meth:`decide`
+        """
+        self._check_action(action)
+        risk = np.asarray(risk, dtype=np.float64)
+        mask = np.asarray(permitted, dtype=bool)
+        k = self._n_actions
+        if risk.shape != (k,) or mask.shape != (k,):
+            raise InvalidInputError(f"risk and permitted have shapes {risk.shape} and "
+                                    f"{mask.shape}, expected ({k},)")
+        mask = mask & permitted_by_rule(risk, self._threshold)
+        available = None if action_mask is None else self._check_mask(action_mask)
+        if available is not None:
+            mask = mask & available
+        if mask[action]:
+            self._stats.decisions += 1
+            return make_decision(int(action), int(action), risk, mask, False, False)
+        values = risk.tolist() if k <= FEW_ACTIONS else None
+        return self._replacer.replace(state, int(action), risk, mask, preferences, available,
+                                      values)
+
+    def decide_batch(self, observations: Any, actions: Any, *, preferences: Any = None,
+                     action_masks: Any = None, decided: Any = None,
+                     scores: tuple[np.ndarray, np.ndarray] | None = None) -> BatchDecision:
+        """Decide many states at once: one predictor call, the rule of :meth:`decide` per
+        row, the counters updated once.
+
+        Parameters
+        ----------
+        observations : sequence or array of n observations
+        actions : array-like of int of shape (n,)
+            The proposals.
+        preferences : array-like of shape (n, n_actions) or None
+        action_masks : array-like of bool of shape (n, n_actions) or None
+        decided : array-like of bool of shape (n,) or None
+            Rows to decide; the others pass their proposal through unchecked and are not
+            counted (a vector environment's rows whose action is ignored). None: all.
+        scores : (risk, permitted) or None
+            The rows' :meth:`score_observations` if already computed (for example for
+            ``action_masks()`` of the same step); None scores them here.
+
+        Returns
+        -------
+        BatchDecision
+        """
+        proposed = np.asarray(actions)
+        n, k = len(proposed), self._n_actions
+        if (proposed.ndim != 1 or proposed.dtype.kind not in "iu"
+                or (n and (proposed.min() < 0 or proposed.max() >= k))):
+            raise InvalidInputError(f"actions == {actions!r}, must be {n} ints in [0, {k})")
+        proposed = proposed.astype(np.int64)
+        rows = np.ones(n, dtype=bool) if decided is None else np.asarray(decided, dtype=bool)
+        if rows.shape != (n,):
+            raise InvalidInputError(f"decided has shape {rows.shape}, expected ({n},)")
+        if scores is None:
+            risk = np.full((n, k), np.nan)
+            mask = np.zeros((n, k), dtype=bool)
+            if rows.any():
+                active = np.flatnonzero(rows)
+                chosen = (observations if rows.all()
+                          else [observations[i] for i in active.tolist()])
+                risk[active], mask[active] = self.score_observations(chosen)
         else:
-            if action.__class__ not in _INT_TYPES or not 0 <= action < self.n_actions:
-                self._check_action(action)  # the full check; raises if invalid
-            risk, permitted = self._score(state)
-            if action_mask is not None:
-                action_mask = self._check_mask(action_mask)
-                permitted = permitted & action_mask
-            if permitted[action]:
-                self.stats.decisions += 1
-                action = int(action)
-                return Decision(action, action, risk, permitted, False, False)
-        return self._replace(state, int(action), risk, permitted, preferences, action_mask)
-
-    def _check_action(self, action: Any) -> None:
-        if not (isinstance(action, (int, np.integer)) and not isinstance(action, bool)
-                and 0 <= action < self.n_actions):
-            raise InvalidInputError(f"action == {action!r}, must be an int in "
-                                    f"[0, {self.n_actions})")
-
-    def _replace(self, state, proposed, risk, permitted, preferences, action_mask) -> Decision:
+            risk, mask = scores
+            mask = mask & permitted_by_rule(risk, self._threshold)
+        masks = None
+        if action_masks is not None:
+            masks = np.asarray(action_masks, dtype=bool)
+            if masks.shape != (n, k):
+                raise InvalidInputError(f"action_masks has shape {masks.shape}, expected "
+                                        f"({n}, {k})")
+            mask = mask & masks
+        prefs = None
         if preferences is not None:
-            preferences = np.asarray(preferences, dtype=np.float64)
-            if preferences.shape != (self.n_actions,):
-                raise InvalidInputError(f"preferences has shape {preferences.shape}, "
-                                        f"expected ({self.n_actions},)")
-        stats = self.stats
-        stats.decisions += 1
-        if not permitted.any():
-            stats.no_safe_action += 1
-            available = (np.ones(self.n_actions, dtype=bool) if action_mask is None
-                         else action_mask)
-            action = least_risky(risk, available)
-            # Keep the proposal when it is as little risky as the best (ties, or nothing
-            # known at all): replacing it would change the agent's choice for no safety.
-            if available[proposed] and (risk[proposed] == risk[action]
-                                        or np.isnan(risk[available]).all()):
-                action = proposed
-            if action != proposed:
-                stats.overrides += 1
-            return Decision(action, proposed, risk, permitted, action != proposed, True)
-        try:
-            action = self.fallback.choose(state, proposed, risk, permitted, preferences)
-            valid = (isinstance(action, (int, np.integer)) and not isinstance(action, bool)
-                     and 0 <= action < self.n_actions and bool(permitted[action]))
-        except Exception:  # a broken fallback must not unblock the action
-            valid = False
-        if not valid:
-            stats.fallback_rejections += 1
-            action = least_risky(risk, permitted)
-        stats.overrides += 1
-        return Decision(int(action), proposed, risk, permitted, True, False)
+            prefs = np.asarray(preferences, dtype=np.float64)
+            if prefs.shape != (n, k):
+                raise InvalidInputError(f"preferences has shape {prefs.shape}, expected "
+                                        f"({n}, {k})")
+        executed = proposed.copy()
+        overridden = np.zeros(n, dtype=bool)
+        no_safe = np.zeros(n, dtype=bool)
+        ok = mask[np.arange(n), proposed] | ~rows
+        self._stats.decisions += int(rows.sum()) - int((~ok).sum())
+        for i in np.flatnonzero(~ok).tolist():
+            row_risk = risk[i]
+            decision = self._replacer.replace(
+                observations[i], int(proposed[i]), row_risk, mask[i],
+                None if prefs is None else prefs[i], None if masks is None else masks[i],
+                row_risk.tolist() if k <= FEW_ACTIONS else None)
+            executed[i] = decision.action
+            overridden[i] = decision.overridden
+            no_safe[i] = decision.no_safe_action
+        return BatchDecision(executed, proposed, risk, mask, overridden, no_safe, rows)
+
+    # ------------------------------------------------------------------ replacing
+    def _check_action(self, action: Any) -> None:
+        if not (isinstance(action, int | np.integer) and not isinstance(action, bool)
+                and 0 <= action < self._n_actions):
+            raise InvalidInputError(f"action == {action!r}, must be an int in "
+                                    f"[0, {self._n_actions})")
+
+    def _check_mask(self, action_mask: Any) -> np.ndarray:
+        if action_mask.__class__ is np.ndarray and action_mask.shape == (self._n_actions,):
+            return action_mask if action_mask.dtype == np.bool_ else action_mask.astype(bool)
+        mask = np.asarray(action_mask, dtype=bool)
+        if mask.shape != (self._n_actions,):
+            raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
+                                    f"({self._n_actions},)")
+        return mask
+
+    @property
+    def stats(self) -> ShieldStats:
+        """The counters: decisions, overrides, no-safe-action events, failures."""
+        return self._stats
+
+    @stats.setter
+    def stats(self, stats: ShieldStats) -> None:
+        if not isinstance(stats, ShieldStats):
+            raise InvalidInputError(f"stats == {stats!r}, must be a ShieldStats")
+        self._stats = self._scorer.stats = self._replacer.stats = stats
 
     def reset_stats(self) -> ShieldStats:
         """Return the counters and start new ones at zero."""
-        stats, self.stats = self.stats, ShieldStats()
+        stats = self._stats
+        self.stats = ShieldStats()
         return stats
 
     def __repr__(self) -> str:
-        return (f"Shield({self.predictor!r}, threshold={self.threshold}, "
-                f"fallback={self.fallback!r}, features={self.features!r})")
+        return (f"Shield({self._predictor!r}, threshold={self._threshold}, "
+                f"fallback={self._fallback!r}, features={self._features!r})")
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
         """Save predictor, threshold, fallback and feature map (data + JSON, no pickle)."""
-        header, arrays = self.predictor.to_header()
+        header, arrays = self._predictor.to_header()
         shield_header = {
-            "kind": "shield", "predictor": header, "threshold": self.threshold,
-            "fallback": _config.describe(self.fallback, what="fallback"),
-            "features": (None if self.features is None
-                         else _config.describe(self.features, what="features")),
-            "precompute": self.precompute,
+            "kind": "shield", "predictor": header, "threshold": self._threshold,
+            "fallback": _config.describe(self._fallback, what="fallback"),
+            "features": (None if self._features is None
+                         else _config.describe(self._features, what="features")),
+            "precompute": self._precompute,
         }
         return write_archive(path, shield_header, arrays)
+
 
 
 def load_shield(path: str | os.PathLike, fallback: str | Fallback | FallbackCallable | None = None

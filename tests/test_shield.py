@@ -368,7 +368,7 @@ def test_precomputed_and_live_paths_agree_on_every_cliff_state(backend):
     fmap = GridFeatures(12, 4, features)
     fast = Shield(predictor, features=fmap)
     live = Shield(predictor, features=fmap, precompute=False)
-    assert fast._table is not None and live._table is None
+    assert fast.is_precomputed and not live.is_precomputed
     for preferences in (None, [0.0, 3.0, 1.0, 2.0]):
         for a, b in zip(_all_decisions(fast, grid, preferences),
                         _all_decisions(live, grid, preferences), strict=True):

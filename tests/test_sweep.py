@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from shieldkit import InvalidInputError, LookupTablePredictor, OraclePredictor, Shield
-from shieldkit.compare import Comparison, compare
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel, GridFeatures
-from shieldkit.sweep import grid_points, point_name, sweep
+from shieldkit.evaluation import Comparison, compare, grid_points, point_name, sweep
 
 ENV = "shieldkit/CliffWalking-v0"
 TINY = {"seeds": [3, 4], "episodes": 2, "max_steps": 15, "progress": False}

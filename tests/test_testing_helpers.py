@@ -193,7 +193,9 @@ def test_check_matches_oracle_finds_and_shrinks_a_wrong_cell():
 
 
 # --------------------------------------------------------------------------- docs
-@pytest.mark.parametrize("name", ["shieldkit.testing", "shieldkit.verify"])
+@pytest.mark.parametrize("name", ["shieldkit.testing", "shieldkit.testing.strategies",
+                                  "shieldkit.testing.checks",
+                                  "shieldkit.verification.verify"])
 def test_doctests(name):
     # by module name: the package exports a function `verify` that hides the module
     module = importlib.import_module(name)

@@ -13,9 +13,10 @@ from shieldkit import (
     LookupTablePredictor,
     OraclePredictor,
     Shield,
+    oracle_shield,
 )
 from shieldkit.envs.cliff_walking import CliffGrid, GridFeatures
-from shieldkit.envs.toy_text import cliff_fall, oracle_shield
+from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall
 from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
 
 START, RIGHT, UP, DOWN, LEFT = 36, 1, 0, 2, 3
@@ -143,11 +144,14 @@ def test_random_policy_never_falls(make):
 
 
 # ---------------------------------------------------------------------- vector
-def _vector(mode, num_envs=3, max_steps=None, permissive=False, env_id="CliffWalking-v1"):
+def _vector(mode, num_envs=3, max_steps=None, permissive=False, env_id="CliffWalking-v1",
+            precompute=True):
     venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": mode}, max_episode_steps=max_steps)
-    shield = oracle_shield(gym.make("CliffWalking-v1"), cliff_fall,
-                           threshold=1.0 if permissive else 0.7)
+    model = TransitionTableModel.from_env(gym.make("CliffWalking-v1"), cliff_fall)
+    shield = Shield(OraclePredictor(model), 1.0 if permissive else 0.7,
+                    precompute=precompute)
+    assert shield.is_precomputed == precompute
     return VectorShieldWrapper(venv, shield, unsafe=cliff_fall), shield
 
 
@@ -163,7 +167,9 @@ def _count_calls(shield):
 
 
 def test_vector_one_batched_call_per_step():
-    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=4)
+    """A live shield scores all sub-environments with one predictor call per step (a
+    precomputed one makes none)."""
+    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=4, precompute=False)
     calls = _count_calls(shield)
     env.reset(seed=0)
     masks = env.action_masks()
@@ -175,6 +181,11 @@ def test_vector_one_batched_call_per_step():
     env.action_masks()
     env.step(np.array([0, 1, 2, 3]))
     assert calls == [16, 16, 16]
+    precomputed, table_shield = _vector(AutoresetMode.NEXT_STEP, num_envs=4)
+    table_calls = _count_calls(table_shield)
+    precomputed.reset(seed=0)
+    precomputed.step(np.array([1, 0, 2, 3]))
+    assert table_calls == []
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
@@ -248,7 +259,7 @@ def test_vector_respects_env_action_mask():
 
 
 def test_vector_predictor_failure_fails_closed():
-    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=2)
+    env, shield = _vector(AutoresetMode.NEXT_STEP, num_envs=2, precompute=False)
 
     def broken(states, actions):
         raise RuntimeError("boom")

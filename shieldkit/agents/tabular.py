@@ -89,6 +89,11 @@ class TabularAgent:
             return choices[int(self.rng.random() * len(choices))]
         return self.greedy(state, mask)
 
+    def preferences(self, state: int) -> np.ndarray:
+        """The Q row of ``state``, shape (n_actions,): the shield's "best" fallback
+        executes the permitted action with the highest value."""
+        return self.q[state]
+
     def greedy(self, state: int, mask: np.ndarray | None = None) -> int:
         """The highest-valued available action (random among ties)."""
         # Plain Python over a few actions is several times faster than numpy's calls.

@@ -9,8 +9,13 @@ id                                        environment
 ``shieldkit/CartPoleControlled-v0``       pymunk cart-pole, pole held within +-40 deg
 ========================================  ==========================================
 
-Every id truncates episodes at 100 steps (the paper's Table III).
+Every id truncates episodes at 100 steps (the paper's Table III). The cart-pole names
+(``CartPoleEnv``, ``CartPoleModel``, ``CartPoleHorizonModel``, ...) load pymunk on first
+use.
 """
+
+import importlib
+from typing import Any
 
 from gymnasium.envs.registration import register, registry
 
@@ -20,6 +25,7 @@ from shieldkit.envs.cliff_walking import (
     CliffWalkingModel,
     GridFeatures,
 )
+from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall, frozen_lake_holes
 
 MAX_EPISODE_STEPS = 100
 
@@ -40,5 +46,20 @@ for _id, (_entry, _kwargs) in _IDS.items():
 
 ENV_IDS = tuple(_IDS)
 
+_CARTPOLE = ("BalanceController", "CartPoleEnv", "CartPoleHorizonModel", "CartPoleModel",
+             "CartPoleParams", "CartPoleSim")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _CARTPOLE:
+        return getattr(importlib.import_module("shieldkit.envs.cartpole"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
+
 __all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "CliffGrid", "CliffWalkingEnv",
-           "CliffWalkingModel", "GridFeatures"]
+           "CliffWalkingModel", "GridFeatures", "TransitionTableModel", "cliff_fall",
+           "frozen_lake_holes", *_CARTPOLE]

@@ -100,6 +100,19 @@ class CliffGrid:
         """Whether ``cell`` is a cliff cell (bottom row, strictly between start and goal)."""
         return self.start < cell < self.goal
 
+    def decision_cells(self) -> list[int]:
+        """The cells in which an agent chooses an action: every cell but the cliff (a
+        step into it returns the agent to the start) and the goal (reaching it ends the
+        episode), ascending."""
+        return [c for c in range(self.n_cells) if not self.is_cliff(c) and c != self.goal]
+
+    def decision_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every available (cell, action) of the :meth:`decision_cells`: two int64 arrays
+        of shape (n_pairs,), ordered by cell then action."""
+        cells = np.array(self.decision_cells(), dtype=np.int64)
+        rows, actions = np.nonzero(self.available[cells])
+        return cells[rows], actions.astype(np.int64)
+
     def lists(self) -> tuple[list[list[int]], list[list[float]], list[list[bool]],
                              list[list[bool]]]:
         """Python-list copies of next_cell, reward, unsafe, terminal for tight loops
@@ -111,7 +124,8 @@ class CliffGrid:
 class CliffWalkingModel:
     """Exact safety model of a :class:`CliffGrid` for :class:`~shieldkit.OraclePredictor`.
 
-    States are one feature, the cell index (``GridFeatures(..., encoding="index")``).
+    States are one feature, the cell index (``GridFeatures(..., encoding="index")``), so
+    a shield on it precomputes every decision even without a feature map (``n_states``).
     """
 
     n_actions = 4
@@ -120,6 +134,7 @@ class CliffWalkingModel:
     def __init__(self, width: int = 12, height: int = 4, walls: str = "blocked"):
         self.grid = CliffGrid(width, height, walls)
         self._unsafe = self.grid.unsafe
+        self.n_states = self.grid.n_cells
 
     def unsafe_actions(self, state: np.ndarray) -> np.ndarray:
         """Boolean array (4,): which moves from the cell ``state[0]`` enter the cliff."""

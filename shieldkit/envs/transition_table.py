@@ -14,10 +14,13 @@ step into the cliff straight back to the start cell (reward -100); only the rewa
 the intended cell) tells such a step from an ordinary move. :func:`cliff_fall` is that
 predicate.
 
+A shield on such a model precomputes every decision by itself (the model's states are
+the indices ``0 .. n_states - 1``), so a shielded step costs a dictionary lookup.
+
 Example
 -------
 >>> import gymnasium as gym
->>> from shieldkit.envs.toy_text import TransitionTableModel, cliff_fall
+>>> from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall
 >>> model = TransitionTableModel.from_env(gym.make("CliffWalking-v1"), cliff_fall)
 >>> model.unsafe_actions([36.0])  # the start cell: "right" steps into the cliff
 array([False,  True, False, False])
@@ -178,29 +181,3 @@ class TransitionTableModel:
         name = getattr(self.predicate, "__name__", repr(self.predicate))
         return (f"TransitionTableModel(n_states={self.n_states}, n_actions={self.n_actions}, "
                 f"unsafe={name}, tolerance={self.tolerance})")
-
-
-def oracle_shield(env: Any, unsafe: OutcomePredicate, *, threshold: float = 0.7,
-                  fallback: Any = "best", tolerance: float = 0.0):
-    """A precomputed oracle :class:`~shieldkit.Shield` for a toy-text environment.
-
-    The shield's feature map is ``DiscreteIndex(n_states)``, so every decision is
-    computed once when it is built (a step then costs a dictionary lookup).
-
-    Parameters
-    ----------
-    env : gymnasium.Env
-        A toy-text environment with a transition table (possibly wrapped).
-    unsafe : callable ``(state, action, next_state, reward) -> bool``
-    threshold, fallback
-        As for :class:`~shieldkit.Shield` (the oracle's risks are 0 or 1, so any
-        threshold below 1 gives the same decisions).
-    tolerance : float, default 0.0
-        As for :class:`TransitionTableModel`.
-    """
-    from shieldkit.features import DiscreteIndex
-    from shieldkit.predictors import OraclePredictor
-    from shieldkit.shield import Shield
-
-    model = TransitionTableModel.from_env(env, unsafe, tolerance=tolerance)
-    return Shield(OraclePredictor(model), threshold, fallback, DiscreteIndex(model.n_states))

@@ -1,1 +1,2 @@
-"""The paper's experiments: collect in the controlled setup, fit, train shielded agents."""
+"""The paper's experiments (and other reproductions): configurations, pipelines and the
+files they write. ``shieldkit.experiments.reproduce.run(config)`` runs one."""

@@ -1,8 +1,15 @@
-"""The abstract effect predictor: P(unsafe | state, action).
+"""The effect-predictor contract: P(unsafe | state, action), validated at the boundary.
 
-Subclasses implement ``_fit`` and ``_predict_proba`` (and may override ``_risk`` with a
-faster single-state path). The public methods validate the input, call the backend, and
-check its output, so a backend that breaks the contract is named in the error.
+A backend subclasses :class:`EffectPredictor` and implements two hooks on validated
+arrays, ``_fit`` and ``_predict_proba`` (optionally ``_risk``, a faster single-state
+path, and ``_get_arrays``/``_set_arrays`` to be saved). The public methods validate the
+input, call the hook and check its output, so a backend that breaks the contract is
+named in the error. What lives elsewhere: the known-unsafe memory
+(:mod:`shieldkit.predictors.known_unsafe`) and saving as data
+(:mod:`shieldkit.predictors.serialization`).
+
+Parameters follow scikit-learn's protocol (``get_params(deep)``, ``set_params``), so
+``sklearn.base.clone`` and parameter grids work without importing scikit-learn here.
 """
 
 from __future__ import annotations
@@ -11,11 +18,10 @@ import inspect
 import os
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from shieldkit import _config
 from shieldkit._validation import (
     check_actions,
     check_int,
@@ -23,8 +29,8 @@ from shieldkit._validation import (
     check_state,
     check_states,
 )
-from shieldkit.errors import BackendContractError, NotFittedError, PersistenceError
-from shieldkit.persistence import read_archive, write_archive
+from shieldkit.errors import BackendContractError, InvalidInputError, NotFittedError
+from shieldkit.predictors import serialization
 from shieldkit.predictors.known_unsafe import KnownUnsafePairs
 
 
@@ -37,7 +43,8 @@ class EffectPredictor(ABC):
     and predicting before ``fit`` raises :class:`~shieldkit.errors.NotFittedError`.
 
     Learned backends keep the pairs labelled unsafe in their training data as a hard
-    constraint (``remember_unsafe=True``, see :mod:`shieldkit.predictors.known_unsafe`).
+    constraint (a ``remember_unsafe=True`` parameter, see
+    :mod:`shieldkit.predictors.known_unsafe`).
 
     Attributes
     ----------
@@ -46,8 +53,16 @@ class EffectPredictor(ABC):
     n_actions_ : int
         Number of actions.
     known_unsafe_ : KnownUnsafePairs or None
-        The remembered unsafe pairs (None when ``remember_unsafe`` is False).
+        The remembered unsafe pairs (None when ``remember_unsafe`` is False or absent).
     """
+
+    #: Whether ``fit`` learns the predictor's state. A model that is exact without data
+    #: (an oracle) sets it to False and provides ``n_features_in_``/``n_actions_`` itself.
+    learns_from_data: ClassVar[bool] = True
+    #: Size of a finite observation space ``0 .. n - 1`` the predictor's states index,
+    #: or None. A shield without a feature map then precomputes every decision.
+    n_observations: ClassVar[int | None] = None
+    known_unsafe_: KnownUnsafePairs | None = None
 
     # ----------------------------------------------------------------- backend hooks
     @abstractmethod
@@ -61,16 +76,17 @@ class EffectPredictor(ABC):
 
     def _risk(self, state: np.ndarray) -> np.ndarray:
         """Return P(unsafe) of every action of one validated state, shape (n_actions,)."""
-        states = np.broadcast_to(state, (self.n_actions_, state.shape[0]))
-        return self._predict_proba(np.ascontiguousarray(states), self._all_actions)
+        k = self.n_actions_
+        states = np.ascontiguousarray(np.broadcast_to(state, (k, state.shape[0])))
+        return self._predict_proba(states, np.arange(k))
 
     def _get_arrays(self) -> dict[str, np.ndarray]:
         """Learned arrays to save (names without leading underscores)."""
-        raise PersistenceError(f"{type(self).__name__} does not support saving")
+        raise serialization.unsupported(self, "saving")
 
     def _set_arrays(self, arrays: dict[str, np.ndarray], extra: dict[str, Any]) -> None:
         """Restore learned state from :meth:`_get_arrays` output and :meth:`_get_extra`."""
-        raise PersistenceError(f"{type(self).__name__} does not support loading")
+        raise serialization.unsupported(self, "loading")
 
     def _get_extra(self) -> dict[str, Any]:
         """JSON-able learned state beside the arrays."""
@@ -97,17 +113,20 @@ class EffectPredictor(ABC):
             n_actions = check_int(n_actions, "n_actions", min_value=1)
         actions = check_actions(actions, n_samples=len(states), n_actions=n_actions)
         unsafe = check_labels(unsafe, n_samples=len(states))
+        # A refit starts from nothing: no learned attribute of the previous fit survives
+        # a failure half-way through.
+        for name in [k for k in vars(self) if k.endswith("_") and not k.startswith("__")]:
+            delattr(self, name)
         self.n_features_in_ = states.shape[1]
         self.n_actions_ = n_actions if n_actions is not None else int(actions.max()) + 1
-        self._all_actions = np.arange(self.n_actions_)
         try:
             self._fit(states, actions, unsafe)
         except BaseException:
-            # A failed fit must not leave a predictor that claims to be fitted.
             vars(self).pop("n_features_in_", None)
             raise
-        self.known_unsafe_ = (KnownUnsafePairs(states[unsafe], actions[unsafe], self.n_actions_)
-                              if getattr(self, "remember_unsafe", False) else None)
+        if getattr(self, "remember_unsafe", False):
+            self.known_unsafe_ = KnownUnsafePairs(states[unsafe], actions[unsafe],
+                                                  self.n_actions_)
         return self
 
     def predict_proba(self, states: Any, actions: Any) -> np.ndarray:
@@ -147,7 +166,7 @@ class EffectPredictor(ABC):
         """:meth:`risk` without validation, for the shield's hot path.
 
         ``state`` must be a float64 array of shape (n_features,). The output is whatever
-        the backend computes (with known-unsafe pairs applied); the caller checks it.
+        the backend computes, with the known-unsafe pairs applied; the caller checks it.
         """
         risk = self._risk(state)
         known = self.known_unsafe_
@@ -158,7 +177,8 @@ class EffectPredictor(ABC):
         return risk
 
     def predict_proba_unchecked(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """:meth:`predict_proba` without validation (validated arrays in, raw output out)."""
+        """:meth:`predict_proba` without validation (validated arrays in, raw output out,
+        with the known-unsafe pairs applied)."""
         proba = self._predict_proba(states, actions)
         known = self.known_unsafe_
         if known is not None and len(known):
@@ -168,7 +188,10 @@ class EffectPredictor(ABC):
     @property
     def is_fitted(self) -> bool:
         """Whether :meth:`fit` has been called (always True for models that need no data)."""
-        return hasattr(self, "n_features_in_")
+        return "n_features_in_" in vars(self) or not self.learns_from_data
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return self.is_fitted
 
     def _check_fitted(self) -> None:
         if not self.is_fitted:
@@ -194,95 +217,65 @@ class EffectPredictor(ABC):
 
     # ----------------------------------------------------------------- parameters
     @classmethod
-    def _param_names(cls) -> list[str]:
+    def _get_param_names(cls) -> list[str]:
+        """The constructor's parameter names (scikit-learn's rule: explicit keywords)."""
         signature = inspect.signature(cls.__init__)
-        return [p.name for p in signature.parameters.values()
-                if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+        return sorted(p.name for p in signature.parameters.values()
+                      if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD))
 
-    def get_params(self) -> dict[str, Any]:
-        """The constructor parameters, as scikit-learn's ``get_params(deep=False)``."""
-        return {name: getattr(self, name) for name in self._param_names()}
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """The constructor parameters (scikit-learn's ``get_params``).
 
-    def __repr__(self) -> str:
-        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({params})"
-
-    # ----------------------------------------------------------------- persistence
-    def _params_config(self) -> dict[str, Any]:
-        """Parameters as JSON data; components (discretisers, models) via their config."""
-        config = {}
-        for name, value in self.get_params().items():
-            if value is None or isinstance(value, (bool, int, float, str, list, dict)):
-                config[name] = value
-            else:
-                config[name] = {"__component__": _config.describe(value, what=name)}
-        return config
-
-    @staticmethod
-    def _params_from_config(config: dict[str, Any]) -> dict[str, Any]:
+        With ``deep=True``, parameters of nested objects that have ``get_params``
+        themselves (a scikit-learn estimator) are included as ``name__param``.
+        """
         params = {}
-        for name, value in config.items():
-            if isinstance(value, dict) and "__component__" in value:
-                value = _config.rebuild(value["__component__"], base=object, what=name)
+        for name in self._get_param_names():
+            value = getattr(self, name)
+            if deep and hasattr(value, "get_params") and not isinstance(value, type):
+                params.update((f"{name}__{k}", v) for k, v in value.get_params().items())
             params[name] = value
         return params
 
+    def set_params(self, **params: Any) -> EffectPredictor:
+        """Set constructor parameters (``name`` or nested ``name__param``); returns self.
+
+        Learned attributes are kept until the next :meth:`fit`, as in scikit-learn.
+        """
+        valid = self._get_param_names()
+        nested: dict[str, dict[str, Any]] = {}
+        for key, value in params.items():
+            name, _, sub = key.partition("__")
+            if name not in valid:
+                raise InvalidInputError(f"{key!r} is not a parameter of "
+                                        f"{type(self).__name__}; valid: {valid}")
+            if sub:
+                nested.setdefault(name, {})[sub] = value
+            else:
+                setattr(self, name, value)
+        for name, sub_params in nested.items():
+            getattr(self, name).set_params(**sub_params)
+        return self
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params(deep=False).items())
+        return f"{type(self).__name__}({params})"
+
+    # ----------------------------------------------------------------- persistence
     def to_header(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """The JSON header and arrays that :meth:`save` writes."""
         self._check_fitted()
-        cls = type(self)
-        arrays = dict(self._get_arrays())
-        if self.known_unsafe_ is not None:
-            arrays.update(self.known_unsafe_.to_arrays())
-        header = {"backend": f"{cls.__module__}:{cls.__qualname__}",
-                  "params": self._params_config(),
-                  "n_features_in": self.n_features_in_, "n_actions": self.n_actions_,
-                  "extra": self._get_extra()}
-        return header, arrays
+        return serialization.to_header(self)
 
     @classmethod
     def from_header(cls, header: dict[str, Any], arrays: dict[str, np.ndarray]
                     ) -> EffectPredictor:
         """Rebuild a predictor from :meth:`to_header` output (used by :func:`load_predictor`)."""
-        try:
-            return cls._from_header(header, arrays)
-        except PersistenceError:
-            raise
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-            backend = header.get("backend") if isinstance(header, dict) else None
-            raise PersistenceError(
-                f"cannot restore predictor {backend!r}: {type(exc).__name__}: {exc}"
-            ) from None
-
-    @classmethod
-    def _from_header(cls, header: dict[str, Any], arrays: dict[str, np.ndarray]
-                     ) -> EffectPredictor:
-        backend = _config.rebuild({"class": header["backend"], "config": header["params"]},
-                                  base=EffectPredictor, what="backend")
-        backend.n_features_in_ = int(header["n_features_in"])
-        backend.n_actions_ = int(header["n_actions"])
-        backend._all_actions = np.arange(backend.n_actions_)
-        arrays = dict(arrays)
-        known_states = arrays.pop("known_unsafe_states", None)
-        known_masks = arrays.pop("known_unsafe_masks", None)
-        if (known_states is None) != (known_masks is None):
-            raise ValueError("known_unsafe_states and known_unsafe_masks must be saved together")
-        if known_states is not None and (
-                known_states.ndim != 2 or known_masks.ndim != 2
-                or known_states.shape[0] != known_masks.shape[0]
-                or known_states.shape[1] != backend.n_features_in_
-                or known_masks.shape[1] != backend.n_actions_):
-            raise ValueError(
-                f"known-unsafe arrays have shapes {known_states.shape} and {known_masks.shape}, "
-                f"expected (k, {backend.n_features_in_}) and (k, {backend.n_actions_})")
-        backend.known_unsafe_ = (None if known_states is None
-                                 else KnownUnsafePairs.from_arrays(known_states, known_masks))
-        backend._set_arrays(arrays, header.get("extra", {}))
-        return backend
+        return serialization.from_header(header, arrays, base=EffectPredictor)
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> EffectPredictor:
-        return cls(**cls._params_from_config(config))
+        return cls(**serialization.params_from_config(config))
 
     def save(self, path: str | os.PathLike) -> Path:
         """Save the fitted predictor to ``path`` (``.npz`` data + JSON header, no pickle).
@@ -290,7 +283,7 @@ class EffectPredictor(ABC):
         The file is written atomically. Returns the path.
         """
         header, arrays = self.to_header()
-        return write_archive(path, {"kind": "predictor", **header}, arrays)
+        return serialization.write(path, header, arrays)
 
 
 def load_predictor(path: str | os.PathLike) -> EffectPredictor:
@@ -302,5 +295,5 @@ def load_predictor(path: str | os.PathLike) -> EffectPredictor:
         For a missing, truncated or corrupted file, another format version, or arrays whose
         shapes do not match the header.
     """
-    header, arrays = read_archive(path, kind="predictor")
+    header, arrays = serialization.read(path)
     return EffectPredictor.from_header(header, arrays)

@@ -19,6 +19,9 @@ class SafetyModel(Protocol):
     n_actions : int
     n_features : int
         Length of the state vector the model reads.
+
+    A model may also have ``n_states``: its states are then the indices ``0 ..
+    n_states - 1`` (one feature) and shields built on it precompute every decision.
     """
 
     n_actions: int
@@ -42,24 +45,25 @@ class OraclePredictor(EffectPredictor):
     model : SafetyModel
     """
 
+    learns_from_data = False
+
     def __init__(self, model: SafetyModel):
         self.model = model
 
     @property
-    def n_features_in_(self) -> int:  # type: ignore[override]
+    def n_features_in_(self) -> int:
         return self._model_attr("n_features")
 
     @property
-    def n_actions_(self) -> int:  # type: ignore[override]
+    def n_actions_(self) -> int:
         return self._model_attr("n_actions")
 
-    @n_features_in_.setter
-    def n_features_in_(self, value: int) -> None:
-        pass  # fixed by the model; the setter lets the shared load path assign it
-
-    @n_actions_.setter
-    def n_actions_(self, value: int) -> None:
-        pass
+    @property
+    def n_observations(self) -> int | None:  # type: ignore[override]
+        """The model's number of states when its states are indices ``0 .. n - 1`` (one
+        feature), else None; a shield without a feature map then precomputes."""
+        n = getattr(self.model, "n_states", None)
+        return int(n) if n is not None and self.n_features_in_ == 1 else None
 
     def _model_attr(self, name: str) -> int:
         # A plain getattr: a runtime Protocol isinstance check costs about 9 µs, and this
@@ -73,30 +77,14 @@ class OraclePredictor(EffectPredictor):
                 f"unsafe_actions(state) (the SafetyModel protocol)") from None
         return int(value)
 
-    @property
-    def known_unsafe_(self) -> None:
-        return None
-
-    @known_unsafe_.setter
-    def known_unsafe_(self, value: Any) -> None:
-        pass
-
-    @property
-    def _all_actions(self) -> np.ndarray:
-        return np.arange(self.n_actions_)
-
-    @_all_actions.setter
-    def _all_actions(self, value: Any) -> None:
-        pass
-
     def fit(self, states: Any = None, actions: Any = None, unsafe: Any = None
             ) -> OraclePredictor:
-        """No-op (the oracle needs no data); returns self."""
+        """No-op (the oracle needs no data); checks the model and returns self."""
         self._model_attr("n_actions")
         return self
 
     def _fit(self, states: np.ndarray, actions: np.ndarray, unsafe: np.ndarray) -> None:
-        pass
+        """Never called: :meth:`fit` learns nothing."""
 
     def _predict_proba(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         batch = getattr(self.model, "unsafe_batch", None)
@@ -108,9 +96,3 @@ class OraclePredictor(EffectPredictor):
 
     def _risk(self, state: np.ndarray) -> np.ndarray:
         return np.asarray(self.model.unsafe_actions(state), dtype=np.float64)
-
-    def _get_arrays(self) -> dict[str, np.ndarray]:
-        return {}
-
-    def _set_arrays(self, arrays: dict[str, np.ndarray], extra: dict[str, Any]) -> None:
-        pass

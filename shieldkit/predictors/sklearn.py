@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from sklearn.base import clone
 
 from shieldkit.errors import InvalidInputError, PersistenceError
 from shieldkit.predictors.base import EffectPredictor
@@ -46,6 +45,8 @@ class SklearnPredictor(EffectPredictor):
             self.constant_ = float(unsafe[0])
             self.estimator_ = None
             return
+        from sklearn.base import clone  # imported here: scikit-learn costs ~0.9 s to load
+
         self.constant_ = None
         self.estimator_ = clone(self.estimator).fit(self._inputs(states, actions), unsafe)
         self.unsafe_column_ = int(np.flatnonzero(self.estimator_.classes_ == 1)[0])

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 from shieldkit import LookupTablePredictor, MLPPredictor, OraclePredictor, SklearnPredictor
-from shieldkit.bench import BATCH_SIZES, HEIGHT, WIDTH
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel, GridFeatures
 from shieldkit.features import FeatureMap
+from tests.benchmarks.constants import BATCH_SIZES, HEIGHT, WIDTH
 
 
 def _pairs(grid: CliffGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import shieldkit  # noqa: F401 - registers the shieldkit ids
-from shieldkit.bench import ENV_GROUP, measure
 from shieldkit.envs.cliff_walking import CliffWalkingEnv
+from tests.benchmarks.constants import ENV_GROUP, measure
 
 UP, DOWN = 0, 2
 

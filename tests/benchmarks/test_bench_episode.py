@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from shieldkit import Shield
-from shieldkit.bench import EPISODE_GROUP, measure
 from shieldkit.features import DiscreteIndex
+from tests.benchmarks.constants import EPISODE_GROUP, measure
 
 ALPHA, GAMMA, EPSILON, MAX_STEPS = 0.1, 0.99, 0.3, 100
 

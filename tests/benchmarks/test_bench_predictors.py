@@ -14,7 +14,7 @@ import pytest
 import torch
 from threadpoolctl import ThreadpoolController, threadpool_info
 
-from shieldkit.bench import (
+from tests.benchmarks.constants import (
     BACKENDS,
     BATCH_SIZES,
     BLAS_GROUP,
@@ -24,7 +24,7 @@ from shieldkit.bench import (
     SAFE_CELL,
     measure,
 )
-from shieldkit.bench import batch_group as _batch_group
+from tests.benchmarks.constants import batch_group as _batch_group
 
 
 def _torch_input(backend, cells) -> torch.Tensor:

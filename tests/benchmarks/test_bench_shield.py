@@ -21,7 +21,8 @@ import pytest
 import torch
 
 from shieldkit import LookupTablePredictor, MLPPredictor, Shield
-from shieldkit.bench import (
+from shieldkit.features import Identity
+from tests.benchmarks.constants import (
     BACKENDS,
     EDGE_CELL,
     FALLBACKS,
@@ -32,7 +33,6 @@ from shieldkit.bench import (
     live_group,
     measure,
 )
-from shieldkit.features import Identity
 
 PREFERENCES = np.array([0.5, 0.1, 1.0, -0.2])  # a Q row that prefers the blocked "down"
 DOWN = 2
@@ -53,7 +53,7 @@ def test_baseline_numpy_table_gate(benchmark, grid):
 def test_decide_precomputed(benchmark, backends, name):
     backend = backends[name]
     shield = Shield(backend.predictor, features=backend.features)
-    assert shield._table is not None
+    assert shield.is_precomputed
     decision = measure(benchmark, PRECOMPUTED_GROUP, lambda: shield.decide(SAFE_CELL, 1))
     assert decision.action == 1 and not decision.overridden
 
@@ -121,7 +121,7 @@ def test_decide_live(benchmark, backends, name, case):
         shield = Shield(backend.predictor, precompute=False, fallback=fallback)
         cell = SAFE_CELL if case == "pass" else EDGE_CELL
         observation, action = backend.state(cell), 1 if case == "pass" else DOWN
-    assert shield._table is None
+    assert not shield.is_precomputed
     decision = measure(benchmark, live_group(name),
                        lambda: shield.decide(observation, action, preferences=PREFERENCES))
     assert decision.overridden == case.startswith("blocked-")

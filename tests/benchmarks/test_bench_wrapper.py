@@ -15,11 +15,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from shieldkit import DiscreteIndex, LookupTablePredictor, Shield
-from shieldkit.bench import measure
+from shieldkit import DiscreteIndex, LookupTablePredictor, Shield, oracle_shield
 from shieldkit.envs.cliff_walking import CliffGrid
-from shieldkit.envs.toy_text import cliff_fall, oracle_shield
+from shieldkit.envs.transition_table import cliff_fall
 from shieldkit.wrappers import ShieldWrapper
+from tests.benchmarks.constants import measure
 
 GROUP = "wrapper-cliffwalking"
 

@@ -6,13 +6,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from shieldkit import InvalidInputError, OraclePredictor
+from shieldkit import InvalidInputError, OraclePredictor, oracle_shield
 from shieldkit.envs.cliff_walking import CliffGrid
-from shieldkit.envs.toy_text import (
+from shieldkit.envs.transition_table import (
     TransitionTableModel,
     cliff_fall,
     frozen_lake_holes,
-    oracle_shield,
 )
 from shieldkit.predictors import SafetyModel
 from shieldkit.wrappers import ShieldWrapper

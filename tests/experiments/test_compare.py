@@ -7,9 +7,9 @@ import pytest
 from scipy import stats
 
 from shieldkit import OraclePredictor, Shield
-from shieldkit.compare import Comparison, compare, derive_seeds
+from shieldkit._seeding import derive_seeds
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, CliffWalkingModel, GridFeatures
-from shieldkit.experiments.figures import smooth
+from shieldkit.evaluation import Comparison, compare, smooth
 
 
 def oracle_shield(seed=None):
@@ -138,6 +138,6 @@ def test_numpy_integer_seeds_are_accepted():
 
 
 def test_collection_seed_is_not_an_agent_seed():
-    from shieldkit.compare import collection_seed
+    from shieldkit._seeding import collection_seed
 
     assert collection_seed(0) not in derive_seeds(0, 100)

@@ -6,8 +6,7 @@ import pytest
 from shieldkit import InvalidInputError, OraclePredictor, Shield
 from shieldkit.agents import AgentConfig, TabularAgent
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, CliffWalkingModel, GridFeatures
-from shieldkit.experiments.collect import Transitions, collect
-from shieldkit.experiments.training import train_agent
+from shieldkit.evaluation import Transitions, collect, train_agent
 
 
 def test_sarsa_update_is_the_td_rule():

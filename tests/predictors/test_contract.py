@@ -184,14 +184,14 @@ def test_invalid_input_is_a_value_error():
 # --------------------------------------------------------------------------- parameters
 def test_init_stores_parameters_only(case):
     predictor = case.make()
-    params = predictor.get_params()
+    params = predictor.get_params(deep=False)
     assert params  # every backend has parameters
     for name, value in params.items():
         assert getattr(predictor, name) is value
     learned = [k for k in vars(predictor) if k.endswith("_")]
     assert learned == [], f"{case.name} sets learned attributes in __init__: {learned}"
     clone = type(predictor)(**params)
-    assert clone.get_params() == params
+    assert clone.get_params(deep=False) == params
     assert repr(predictor).startswith(type(predictor).__name__ + "(")
 
 

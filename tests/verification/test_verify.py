@@ -1,27 +1,37 @@
-"""Tests of shieldkit.verify: the report, the reference setups, the CLI and IBP bounds."""
+"""Verification: the report, the reference setups, the ``shieldkit verify`` command and
+interval-bound certification."""
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
 
 from shieldkit import MLPPredictor, OraclePredictor, Shield
+from shieldkit.cli import main as shieldkit_main
+from shieldkit.envs.cartpole import SAMPLE_BOUNDS
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel, GridFeatures
 from shieldkit.errors import InvalidInputError
-from shieldkit.verify import (
-    VerificationReport,
-    certify_blocked,
-    cliff_decision_cells,
-    collect_cliff_data,
-    default_cliff_shield,
-    main,
-    mlp_risk_bounds,
-    sample_boxes,
-    verify,
-)
+from shieldkit.experiments.data import collect_cliff_data
+from shieldkit.experiments.shields import default_cliff_shield
+from shieldkit.verification import VerificationReport, certify_blocked, certify_cells, verify
+
+
+def main(argv):
+    return shieldkit_main(["verify", *argv])
+
+
+def cliff_decision_cells():
+    return CliffGrid(12, 4).decision_cells()
+
+
+def sample_boxes(boxes, n, seed, bounds):
+    return boxes.sample(n, seed=seed, bounds=bounds)
+
+
+def mlp_risk_bounds(predictor, low, high):
+    return predictor.risk_bounds(low, high)
 
 
 class ShiftedModel:
@@ -170,8 +180,11 @@ def test_cli_saved_shield_all_cells_and_exit_status(tmp_path, capsys):
 
 
 def test_cli_rejects_bad_arguments(capsys):
-    assert main(["cliff", "--threshold", "1.5"]) == 2
-    assert "threshold" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["cliff", "--threshold", "1.5"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "argument --threshold: '1.5' is not a number in [0, 1]" in err
     with pytest.raises(SystemExit):
         main(["maze"])
 
@@ -189,14 +202,12 @@ def test_sample_boxes_puts_n_samples_in_every_cell():
     from shieldkit.discretize import Boxes
 
     boxes = Boxes.paper_cartpole()
-    states, cells = sample_boxes(boxes, 3, seed=0, bounds=([-2.4, -3, -math.pi, -4],
-                                                           [2.4, 3, math.pi, 4]))
+    states, cells = sample_boxes(boxes, 3, seed=0, bounds=SAMPLE_BOUNDS)
     assert states.shape == (3 * boxes.n_cells, 4)
     assert np.array_equal(np.bincount(cells, minlength=boxes.n_cells),
                           np.full(boxes.n_cells, 3))
     assert np.abs(states[:, 0]).max() <= 2.4
-    again, _ = sample_boxes(boxes, 3, seed=0, bounds=([-2.4, -3, -math.pi, -4],
-                                                      [2.4, 3, math.pi, 4]))
+    again, _ = sample_boxes(boxes, 3, seed=0, bounds=SAMPLE_BOUNDS)
     np.testing.assert_array_equal(states, again)
 
 
@@ -242,7 +253,7 @@ def test_certified_cells_are_blocked_in_every_sampled_state():
     gets the certified action permitted; and something is certified."""
     from shieldkit import Columns, LookupTablePredictor
     from shieldkit.discretize import Boxes
-    from shieldkit.verify import certify_cells, collect_cartpole_data
+    from shieldkit.experiments.data import collect_cartpole_data
 
     states, actions, unsafe = collect_cartpole_data("controlled", episodes=10, seed=0)
     features = Columns([2, 3])
@@ -250,7 +261,7 @@ def test_certified_cells_are_blocked_in_every_sampled_state():
         features.transform(states), actions, unsafe)
     shield = Shield(mlp, threshold=0.7, features=features)
     boxes = Boxes.paper_cartpole()
-    bounds = ([-2.4, -3.0, -math.pi, -4.0], [2.4, 3.0, math.pi, 4.0])
+    bounds = SAMPLE_BOUNDS
     result = certify_cells(shield, boxes, bounds=bounds)
     assert result["cells"] == 720 and 0 < result["certified_pairs"] < 1440
     samples, cells = sample_boxes(boxes, 20, seed=1, bounds=bounds)

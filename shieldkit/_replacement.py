@@ -1,0 +1,123 @@
+"""Replacing a blocked proposal: the fallback, its re-check, and the no-safe-action rule.
+
+When the proposal is not permitted, the shield asks its fallback for a replacement among
+the permitted actions and checks the answer again: an answer that is not a permitted
+action (or a fallback that raises) is replaced by the least risky permitted action and
+counted as a rejection. When nothing is permitted the fallback is not asked: the shield
+executes the least risky available action (the proposal itself when it ties) and flags
+the decision (:func:`~shieldkit._decision_table.no_safe_replacement`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shieldkit._decision_table import (
+    checked_answer,
+    least_risky_of,
+    make_decision,
+    no_safe_replacement,
+)
+from shieldkit._scoring import FEW_ACTIONS
+from shieldkit.decision import Decision, ShieldStats
+from shieldkit.errors import InvalidInputError
+from shieldkit.fallback import Fallback
+
+
+class Replacer:
+    """The replacement rule of one shield.
+
+    Parameters
+    ----------
+    fallback : Fallback
+    n_actions : int
+    stats : ShieldStats
+        The shield's counters (decisions, overrides, no-safe-action events, rejections).
+    """
+
+    def __init__(self, fallback: Fallback, n_actions: int, stats: ShieldStats) -> None:
+        self.fallback = fallback
+        self.n_actions = n_actions
+        self.stats = stats
+        self._uses_preferences = fallback.uses_preferences
+        self._every_action = tuple(range(n_actions))
+
+    def preference_values(self, preferences: Any) -> list[float] | None:
+        """The preferences as Python floats, checked, if the fallback reads them."""
+        if preferences is None or not self._uses_preferences:
+            return None
+        if preferences.__class__ is not np.ndarray or preferences.dtype.kind != "f":
+            preferences = np.asarray(preferences, dtype=np.float64)
+        if preferences.shape != (self.n_actions,):
+            raise InvalidInputError(f"preferences has shape {preferences.shape}, expected "
+                                    f"({self.n_actions},)")
+        return preferences.tolist()
+
+    def answer(self, state: Any, proposed: int, risk: np.ndarray, mask: np.ndarray,
+               preferences: Any, candidates: tuple[int, ...], values: list | None
+               ) -> int | None:
+        """The fallback's answer if it is a permitted action (one of ``candidates``),
+        else None. ``values`` are the risks as Python floats (few actions) or None."""
+        pref_values = self.preference_values(preferences)
+        fallback = self.fallback
+        try:
+            answer = None
+            if values is not None:
+                answer = fallback.choose_fast(proposed, candidates, values, pref_values)
+            if answer is None:
+                prefs = None if pref_values is None else np.asarray(pref_values)
+                answer = fallback.choose(state, proposed, risk, mask, prefs)
+        except Exception:  # a broken fallback must not unblock the action
+            return None
+        return checked_answer(answer, candidates)
+
+    def replace(self, state: Any, proposed: int, risk: np.ndarray, mask: np.ndarray,
+                preferences: Any, available: np.ndarray | None, values: list | None
+                ) -> Decision:
+        """The decision for a blocked ``proposed``: ``mask`` (bool, (n_actions,)) is what
+        the shield permits, ``available`` the environment's mask or None."""
+        stats = self.stats
+        stats.decisions += 1
+        candidates = tuple(np.flatnonzero(mask).tolist())
+        if values is None:
+            values = risk.tolist()
+        if not candidates:
+            stats.no_safe_action += 1
+            usable = (self._every_action if available is None
+                      else tuple(np.flatnonzero(available).tolist()))
+            action = no_safe_replacement(proposed, usable, values)
+            if action != proposed:
+                stats.overrides += 1
+            return make_decision(action, proposed, risk, mask, action != proposed, True)
+        answer = self.answer(state, proposed, risk, mask, preferences, candidates,
+                             values if len(values) <= FEW_ACTIONS else None)
+        if answer is None:
+            stats.fallback_rejections += 1
+            answer = least_risky_of(candidates, values)
+        stats.overrides += 1
+        return make_decision(answer, proposed, risk, mask, True, False)
+
+    def replace_precomputed(self, blocked: Any, state: Any, preferences: Any) -> Decision:
+        """The decision for a blocked table entry (:class:`_decision_table._Blocked`) of
+        the observation ``state``."""
+        stats = self.stats
+        stats.decisions += 1
+        decision = blocked.fixed
+        if decision is None or (preferences is not None and self._uses_preferences
+                                and not decision.no_safe_action):
+            row = blocked.row
+            answer = self.answer(state, blocked.proposed, row.risk, row.permitted,
+                                 preferences, row.candidates, row.risk_values)
+            if answer is None:
+                stats.fallback_rejections += 1
+                answer = least_risky_of(row.candidates, row.risk_values)
+            decision = blocked.outcome(answer)
+        elif blocked.rejected:
+            stats.fallback_rejections += 1
+        if decision.no_safe_action:
+            stats.no_safe_action += 1
+        if decision.overridden:
+            stats.overrides += 1
+        return decision

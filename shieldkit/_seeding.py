@@ -1,0 +1,41 @@
+"""Explicit randomness: one root seed derives every run's seed; nothing seeds globally."""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from shieldkit.errors import InvalidInputError
+
+#: The spawn key of the data-collection seed, far from the agents' keys 0, 1, 2, ...
+_COLLECTION_KEY = 2**32 - 1
+
+
+def check_random_state(seed: object) -> np.random.Generator:
+    """Turn None, an int or a Generator into a ``numpy.random.Generator``.
+
+    A Generator is returned as it is (shared, not copied), as scikit-learn's
+    ``check_random_state`` does for a ``RandomState``.
+    """
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
+        return np.random.default_rng(seed)
+    raise InvalidInputError(f"seed == {seed!r}, must be None, an int or a numpy Generator")
+
+
+def derive_seeds(root_seed: int, n: int) -> list[int]:
+    """``n`` independent 32-bit seeds from one root seed (numpy ``SeedSequence.spawn``).
+
+    The i-th seed does not depend on ``n``: more seeds extend the list.
+    """
+    children = np.random.SeedSequence(root_seed).spawn(n)
+    return [int(child.generate_state(1)[0]) for child in children]
+
+
+def collection_seed(root_seed: int) -> int:
+    """The seed of data collection: a child of ``root_seed`` distinct from every agent's
+    (agents get the children 0, 1, ... of :func:`derive_seeds`)."""
+    child = np.random.SeedSequence(root_seed, spawn_key=(_COLLECTION_KEY,))
+    return int(child.generate_state(1)[0])

@@ -1,0 +1,21 @@
+"""Running agents with shields: the episode loop, training, collection, comparisons,
+sweeps and learning-curve figures."""
+
+from shieldkit.evaluation.collect import Transitions, collect, random_transitions, step_unsafe
+from shieldkit.evaluation.compare import compare
+from shieldkit.evaluation.comparison import BASELINE, WINDOWS, Comparison
+from shieldkit.evaluation.episodes import (
+    METRICS,
+    EpisodeLog,
+    EpisodicAgent,
+    run_episodes,
+    table_rows,
+    train_agent,
+)
+from shieldkit.evaluation.figures import new_figure, plot_curves, save_png, smooth
+from shieldkit.evaluation.sweep import grid_points, point_name, sweep
+
+__all__ = ["BASELINE", "METRICS", "WINDOWS", "Comparison", "EpisodeLog", "EpisodicAgent",
+           "Transitions", "collect", "compare", "grid_points", "new_figure", "plot_curves",
+           "point_name", "random_transitions", "run_episodes", "save_png", "smooth",
+           "step_unsafe", "sweep", "table_rows", "train_agent"]

@@ -1,0 +1,178 @@
+"""Compare shields on an environment: same seeds, same agents, with and without a shield.
+
+:func:`compare` trains one tabular agent per (shield, seed), in parallel through joblib
+(local processes, or a Dask or Ray cluster through their joblib backends), keeps every
+finished run in a checkpoint folder, and returns a
+:class:`~shieldkit.evaluation.comparison.Comparison`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import hashlib
+import json
+import numbers
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shieldkit._io import atomic_write
+from shieldkit._seeding import derive_seeds
+from shieldkit._validation import check_int
+from shieldkit.agents.tabular import AgentConfig
+from shieldkit.errors import InvalidInputError
+from shieldkit.evaluation.comparison import BASELINE, Comparison
+from shieldkit.evaluation.episodes import METRICS, train_agent
+from shieldkit.fallback import RandomPermitted
+from shieldkit.shield import Shield
+
+ShieldSpec = Shield | Callable[[int], Shield] | None
+
+
+def _make_env(env: Any) -> gym.Env:
+    if isinstance(env, str):
+        return gym.make(env)
+    if isinstance(env, gym.Env):
+        return copy.deepcopy(env)
+    if callable(env):
+        return env()
+    raise InvalidInputError(f"env == {env!r}, must be a Gymnasium id, a gymnasium.Env or a "
+                            f"callable returning one")
+
+
+def _run_one(env: Any, name: str, spec: ShieldSpec, seed: int, episodes: int,
+             agent: AgentConfig, state_index: Any, n_states: int | None,
+             max_steps: int | None) -> tuple[str, int, dict[str, list]]:
+    if isinstance(spec, Shield):
+        # Every run gets its own copy, in one process or many, so that a shield with state
+        # (a random fallback's generator, counters) gives the same runs for any `jobs`.
+        shield = copy.deepcopy(spec)
+        if isinstance(shield.fallback, RandomPermitted):
+            shield.fallback.reseed(seed)
+    else:
+        shield = spec(seed) if spec is not None else None
+    if shield is not None:
+        shield.reset_stats()
+    log = train_agent(_make_env(env), shield=shield, episodes=episodes, seed=seed,
+                      agent_config=agent, state_index=state_index, n_states=n_states,
+                      max_steps=max_steps)
+    return name, seed, log.as_dict()
+
+
+def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[int] = 10,
+            episodes: int = 250, agent: AgentConfig | None = None, root_seed: int = 0,
+            state_index: Any = None, n_states: int | None = None,
+            max_steps: int | None = None, jobs: int = 1, progress: bool = True,
+            checkpoint_dir: str | os.PathLike | None = None, fingerprint: str = "",
+            backend: str | None = None, meta: Mapping[str, Any] | None = None) -> Comparison:
+    """Train and evaluate each shield, and no shield, on the same seeds.
+
+    Parameters
+    ----------
+    env : str, gymnasium.Env or callable
+        A registered id, an environment (deep-copied per run) or a factory.
+    shields : mapping of name to Shield, factory ``seed -> Shield``, or None
+        ``"none"`` (no shield) is added when absent.
+    seeds : int or list of int, default 10
+        Number of seeds (derived from ``root_seed``) or the seeds themselves.
+    episodes : int, default 250
+    agent : AgentConfig, optional
+        SARSA with the paper's parameters by default.
+    state_index : callable observation -> int, optional
+        Q-table row of an observation (for example ``Boxes(...).cell``).
+    n_states : int, optional
+        Q-table rows (default from the observation space or the discretiser).
+    max_steps : int, optional
+        Truncate episodes after this many steps.
+    jobs : int, default 1
+        Parallel worker processes (joblib); ``-1`` uses every core.
+    progress : bool, default True
+        Show a progress bar (tqdm) on a terminal.
+    checkpoint_dir : path, optional
+        Each finished run is written there at once (atomically) and reused by a later
+        call with the same ``fingerprint``: an interrupted comparison keeps what finished.
+    fingerprint : str
+        Identifies the configuration for the checkpoints (required with
+        ``checkpoint_dir``; ``shieldkit reproduce`` uses ``repr(config)``). Change it
+        whenever the shields or the environment change: runs are reused by fingerprint,
+        shield name, seed, episodes, agent and ``max_steps``.
+    backend : str, optional
+        A joblib backend name (for example ``"ray"`` or ``"dask"`` once registered by
+        that engine) to run on a cluster; default: local processes.
+    meta : mapping, optional
+        Stored in ``Comparison.meta``.
+
+    Returns
+    -------
+    Comparison
+    """
+    from joblib import Parallel, delayed, parallel_backend
+    from tqdm.auto import tqdm
+
+    episodes = check_int(episodes, "episodes", min_value=1)
+    if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs == 0 or jobs < -1:
+        raise InvalidInputError(f"jobs == {jobs!r}, must be an int >= 1, or -1 for every core")
+    if isinstance(seeds, numbers.Integral):
+        seed_list = derive_seeds(root_seed, check_int(seeds, "seeds", min_value=1))
+    else:
+        seed_list = [check_int(s, "seeds[i]") for s in seeds]
+        if not seed_list or len(set(seed_list)) != len(seed_list):
+            raise InvalidInputError(f"seeds == {seeds!r}, must be distinct and not empty "
+                                    f"(a repeated seed would count one run twice)")
+    if checkpoint_dir is not None and not fingerprint:
+        raise InvalidInputError("checkpoint_dir needs a fingerprint (a string that changes "
+                                "whenever the shields or the environment change), so that "
+                                "old runs are never reused for a new configuration")
+    agent = agent or AgentConfig()
+    specs: dict[str, ShieldSpec] = {BASELINE: None}
+    specs.update(shields)
+    done: dict[tuple[str, int], dict[str, list]] = {}
+    ckpt = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    key = hashlib.sha256(f"{fingerprint}|{sorted(specs)}|{episodes}|{agent}|{max_steps}"
+                         .encode()).hexdigest()[:16]
+    if ckpt is not None:
+        for name in specs:
+            for seed in seed_list:
+                path = ckpt / f"{_safe(name)}__{seed}__{key}.json"
+                if path.is_file():
+                    try:
+                        done[(name, seed)] = json.loads(path.read_text())
+                    except json.JSONDecodeError:
+                        path.unlink()  # a torn file from a killed run: redo that run
+    tasks = [(name, seed) for name in specs for seed in seed_list if (name, seed) not in done]
+    bar = tqdm(total=len(specs) * len(seed_list), initial=len(done), disable=not progress,
+               desc="runs", unit="run", leave=False)
+    calls = (delayed(_run_one)(env, name, specs[name], seed, episodes, agent, state_index,
+                               n_states, max_steps) for name, seed in tasks)
+    try:
+        if jobs == 1 and backend is None:
+            results = (_run_one(env, name, specs[name], seed, episodes, agent, state_index,
+                                n_states, max_steps) for name, seed in tasks)
+            _collect(results, done, ckpt, key, bar)
+        else:
+            with parallel_backend(backend) if backend else contextlib.nullcontext():
+                parallel = Parallel(n_jobs=jobs, return_as="generator_unordered")
+                _collect(parallel(calls), done, ckpt, key, bar)
+    finally:
+        bar.close()
+    runs = {name: {metric: np.asarray([done[(name, seed)][metric] for seed in seed_list],
+                                      dtype=np.float64) for metric in METRICS}
+            for name in specs}
+    return Comparison(runs, seed_list, dict(meta or {}))
+
+
+def _collect(results, done, ckpt, key, bar) -> None:
+    for name, seed, log in results:
+        done[(name, seed)] = log
+        if ckpt is not None:
+            atomic_write(ckpt / f"{_safe(name)}__{seed}__{key}.json", json.dumps(log))
+        bar.update(1)
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)

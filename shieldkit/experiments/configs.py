@@ -1,0 +1,88 @@
+"""The reproductions' configurations (paper Tables II and III) and the paper's figures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from shieldkit.agents.tabular import AgentConfig
+
+#: The paper's published figures (section IV), for the table beside ours.
+PAPER = {
+    "cliff": {"reward_none_start": -1432.0, "reward_ca_start": -422.0,
+              "reward_change_start": 0.7053, "reward_change_end": 0.3708,
+              "unsafe_none": 13.9, "unsafe_change": -0.7697},
+    "cartpole": {"reward_none": 19.2, "reward_ca": 26.0, "reward_change": 0.3541,
+                 "unsafe_none": 9.1, "unsafe_ca": 5.1, "unsafe_change": -0.4395},
+}
+
+
+
+@dataclass(frozen=True)
+class CliffConfig:
+    """The Cliff Walking reproduction (paper section III.B, Tables II and III)."""
+
+    #: Agents (seeds) per shield.
+    seeds: int = 10
+    #: Training episodes per agent.
+    episodes: int = 250
+    #: Steps after which an episode is truncated.
+    max_steps: int = 100
+    #: Root seed; every other seed is derived from it.
+    root_seed: int = 0
+    #: Off-grid moves: "blocked" (unavailable; matches the paper's -1432 start) or "stay".
+    walls: str = "blocked"
+    #: Full and controlled grid sizes (width, height).
+    full: tuple[int, int] = (12, 4)
+    controlled: tuple[int, int] = (6, 4)
+    #: Episodes recorded in the controlled grid with epsilon = collect_epsilon.
+    collect_episodes: int = 100
+    collect_epsilon: float = 0.9
+    #: State encoding of the default CA-MLP and the lookup table (see GridFeatures).
+    encoding: str = "local"
+    #: Further CA-MLP encodings trained and compared (named ca-mlp-<encoding>).
+    other_encodings: tuple[str, ...] = ("absolute", "normalised")
+    #: MLP hidden units (paper: 190), epochs of full-batch Adam at learning rate 0.01
+    #: (500 already separate the controlled data exactly; measured: same recall and
+    #: precision on the full grid at 300, 500 and 1000).
+    hidden: int = 190
+    epochs: int = 500
+    #: Shield threshold (paper: 70 %) and fallback (paper: best-valued permitted action).
+    threshold: float = 0.7
+    fallback: str = "best"
+    #: Tabular agent (paper Table II).
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    #: Smoothing window of the figures (paper: 10 for Cliff Walking).
+    smoothing: int = 10
+
+
+@dataclass(frozen=True)
+class CartPoleConfig:
+    """The Cart Pole reproduction, plus horizon shields that make the shield matter."""
+
+    seeds: int = 10
+    episodes: int = 500
+    max_steps: int = 100
+    root_seed: int = 0
+    #: Episodes recorded in the controlled setup (pole within +-40 degrees).
+    collect_episodes: int = 100
+    collect_epsilon: float = 0.9
+    #: Horizon H of the horizon labels and of the look-ahead oracle.
+    horizon: int = 10
+    #: Gain of the look-ahead oracle's backup controller (push right iff
+    #: theta + gain * theta_dot > 0).
+    backup_gain: float = 0.5
+    #: Reward: "survival" (+1 per safe step, 0 when unsafe), "constant" (+1) or "penalty".
+    reward: str = "survival"
+    #: End the episode on entering the unsafe set (default: no, count every unsafe step).
+    terminate_when_unsafe: bool = False
+    #: MLP hidden units (paper: 890); inputs are theta and theta_dot (paper). Adam at
+    #: lr 0.01 on minibatches: measured on ~9,600 transitions, 20 epochs of 512 fit in
+    #: 0.9 s with the loss and accuracy of 300 full-batch epochs (33 s).
+    hidden: int = 890
+    epochs: int = 20
+    batch_size: int = 512
+    threshold: float = 0.7
+    fallback: str = "best"
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    #: Smoothing window of the figures (paper: 30 for Cart Pole).
+    smoothing: int = 30

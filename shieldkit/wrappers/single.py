@@ -1,0 +1,173 @@
+"""A Gymnasium wrapper that puts a shield between an agent and a discrete-action env.
+
+:class:`ShieldWrapper` gates every ``step`` (post-posed use: the executed action replaces
+a blocked proposal) and exposes ``action_masks()`` for learners that choose among
+permitted actions beforehand (preemptive use, sb3-contrib's ``MaskablePPO`` convention).
+Each step reports the decision in ``info["shield"]`` and a safety cost in
+``info["cost"]`` (Safety-Gymnasium's convention: 1.0 for an unsafe step, else 0.0).
+
+Example
+-------
+>>> import gymnasium as gym
+>>> from shieldkit import OraclePredictor, Shield
+>>> from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall
+>>> from shieldkit.wrappers import ShieldWrapper
+>>> env = gym.make("CliffWalking-v1")
+>>> shield = Shield(OraclePredictor(TransitionTableModel.from_env(env, cliff_fall)))
+>>> env = ShieldWrapper(env, shield, unsafe=cliff_fall)
+>>> obs, info = env.reset(seed=0)
+>>> obs, reward, terminated, truncated, info = env.step(1)  # right, into the cliff
+>>> info["shield"]["proposed"], info["shield"]["executed"], info["cost"]
+(1, 0, 0.0)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shieldkit.decision import Decision
+from shieldkit.errors import InvalidInputError
+from shieldkit.shield import Shield
+from shieldkit.wrappers._common import (
+    PreferenceSource,
+    UnsafePredicate,
+    check_callable,
+    check_shield,
+    fallback_mask,
+)
+
+
+def step_cost(info: dict[str, Any], unsafe: UnsafePredicate | None, obs: Any, action: int,
+              next_obs: Any, reward: float) -> None:
+    """Add ``info["cost"]`` (and ``info["unsafe"]``) to one step's info unless the
+    environment reports a cost: from ``info["unsafe"]``, else the predicate, else 0."""
+    if "cost" in info:
+        return
+    if "unsafe" in info:
+        info["cost"] = 1.0 if info["unsafe"] else 0.0
+    elif unsafe is not None:
+        flag = bool(unsafe(obs, action, next_obs, reward))
+        info["unsafe"] = flag
+        info["cost"] = 1.0 if flag else 0.0
+    else:
+        info["cost"] = 0.0
+
+
+class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Applies a :class:`~shieldkit.Shield` to every step of a discrete-action environment.
+
+    ``step(action)`` asks the shield about ``action`` in the current observation and
+    executes the shield's action instead when it overrides. The wrapper holds the last
+    observation itself (a ``gymnasium.ActionWrapper`` could not: the shield needs it).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        Discrete action space ``Discrete(n)`` with ``n == shield.n_actions``.
+    shield : Shield
+        Its feature map turns the environment's observations into predictor states. With
+        a finite observation space every decision is precomputed and a step costs a
+        dictionary lookup more than the bare step.
+    unsafe : callable ``(state, action, next_state, reward) -> bool``, optional
+        Labels a transition unsafe, for environments whose ``info`` has neither
+        ``"cost"`` nor ``"unsafe"`` (for example
+        :func:`~shieldkit.envs.transition_table.cliff_fall` for ``CliffWalking-v1``).
+    preferences : callable ``observation -> array (n_actions,)``, optional
+        The learner's preference per action (a DQN's Q-values, a policy's action
+        probabilities): the "best" fallback then executes the learner's most preferred
+        permitted action instead of the least risky one.
+
+    Info
+    ----
+    Every ``step`` adds:
+
+    - ``info["shield"]``: a dict with ``proposed`` (int), ``executed`` (int), ``risk``
+      (array (n_actions,), the predicted P(unsafe) of every action in the observation
+      the decision was made in), ``intervened`` (bool, ``executed != proposed``) and
+      ``no_safe_action`` (bool: nothing was permitted, the least risky action was
+      executed).
+    - ``info["cost"]``: kept when the environment reports it; otherwise ``1.0`` if the
+      step was unsafe (from ``info["unsafe"]`` if present, else the ``unsafe``
+      predicate), else ``0.0``. Without either source nothing marks a step unsafe and
+      the cost is ``0.0``.
+
+    When the environment reports ``info["action_mask"]`` (1 = available, Gymnasium's
+    convention) on reset and step, unavailable actions are never permitted nor executed
+    by the shield's fallback.
+    """
+
+    def __init__(self, env: gym.Env, shield: Shield, *, unsafe: UnsafePredicate | None = None,
+                 preferences: PreferenceSource | None = None):
+        if not isinstance(env, gym.Env):
+            raise InvalidInputError(f"Expected env to be a `gymnasium.Env` but got {type(env)}")
+        # Recorded so that env.spec can rebuild the wrapper (it shares this shield).
+        gym.utils.RecordConstructorArgs.__init__(self, shield=shield, unsafe=unsafe,
+                                                 preferences=preferences)
+        gym.Wrapper.__init__(self, env)
+        self.shield = check_shield(shield, env.action_space, "ShieldWrapper")
+        self.unsafe = check_callable(unsafe, "unsafe",
+                                     "(state, action, next_state, reward) -> bool")
+        self.preferences = check_callable(preferences, "preferences",
+                                          "observation -> array (n_actions,)")
+        self._decide = shield.decide
+        self._obs: Any = None
+        self._env_mask: np.ndarray | None = None
+        self._needs_reset = True
+        self._last_decision: Decision | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = obs
+        mask = info.get("action_mask")
+        self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)
+        self._needs_reset = False
+        self._last_decision = None
+        return obs, info
+
+    def step(self, action: Any):
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("Cannot call ShieldWrapper.step before reset()")
+        obs = self._obs
+        # No action_space.contains here: the shield checks the action (a precomputed
+        # shield with a dict lookup), which keeps the step close to the bare one.
+        prefs = None if self.preferences is None else self.preferences(obs)
+        decision = self._decide(obs, action, prefs, self._env_mask)
+        executed = decision.action
+        next_obs, reward, terminated, truncated, info = self.env.step(executed)
+        info["shield"] = {"proposed": decision.proposed, "executed": executed,
+                          "risk": decision.risk, "intervened": decision.overridden,
+                          "no_safe_action": decision.no_safe_action}
+        step_cost(info, self.unsafe, obs, executed, next_obs, reward)
+        self._obs = next_obs
+        mask = info.get("action_mask")
+        self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)
+        self._last_decision = decision
+        return next_obs, reward, terminated, truncated, info
+
+    def action_masks(self) -> np.ndarray:
+        """Boolean array (n_actions,): the actions the shield permits in the current
+        observation (and the environment makes available); a new array on every call.
+
+        When the shield permits nothing, the mask holds the least risky available
+        action(s): what the shield would execute anyway, so that a maskable learner
+        always has an action to choose.
+        """
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("Cannot call ShieldWrapper.action_masks before reset()")
+        permitted = self.shield.action_mask(self._obs)
+        available = self._env_mask
+        if available is not None:
+            permitted &= available
+        if not permitted.any():
+            if available is None:
+                available = np.ones(self.shield.n_actions, dtype=bool)
+            permitted = fallback_mask(self.shield.risk(self._obs), available)
+        return permitted
+
+    @property
+    def last_decision(self) -> Decision | None:
+        """The shield's decision of the last step (None after reset)."""
+        return self._last_decision
