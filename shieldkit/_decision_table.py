@@ -98,11 +98,15 @@ class _Blocked:
     use counts a fallback rejection.
     """
 
-    __slots__ = ("fixed", "outcomes", "proposed", "rejected", "row")
+    __slots__ = ("candidates", "fixed", "no_safe", "outcomes", "proposed", "rejected",
+                 "risk_values", "row")
 
     def __init__(self, row: _Row, proposed: int, fixed: Decision | None,
                  rejected: bool) -> None:
         self.row = row
+        self.candidates = row.candidates
+        self.risk_values = row.risk_values
+        self.no_safe = not row.candidates
         self.proposed = proposed
         self.fixed = fixed
         self.rejected = rejected
@@ -163,17 +167,27 @@ class DecisionTable:
 
     def masked_entry(self, observation: Any, mask: Any) -> dict[int, Any]:
         """The entry of an observation under an environment mask (array-like of bool or
-        0/1, shape (n_actions,)); cached up to :data:`MAX_MASKED_ENTRIES` masks."""
+        0/1, shape (n_actions,)); cached up to :data:`MAX_MASKED_ENTRIES` masks.
+
+        A 1-D mask of one-byte items (bool, int8, uint8: Gymnasium's masks) is keyed by
+        its bytes, which then say exactly which actions are available; other masks are
+        converted to bool first.
+        """
         if mask.__class__ is not np.ndarray:
             mask = np.asarray(mask)
-        key = (observation, mask.dtype, mask.shape, mask.tobytes())
+        if mask.ndim == 1 and mask.itemsize == 1:
+            key = (observation, mask.tobytes())
+            entry = self.masked.get(key)
+            if entry is not None:
+                return entry
+        if mask.shape != (self.n_actions,):
+            raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
+                                    f"({self.n_actions},)")
+        available = mask.astype(bool)
+        key = (observation, (mask if mask.itemsize == 1 else available).tobytes())
         entry = self.masked.get(key)
         if entry is None:
             base = self._rows[observation]
-            if mask.shape != (self.n_actions,):
-                raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
-                                        f"({self.n_actions},)")
-            available = mask.astype(bool)
             row = _Row(base.risk, _readonly(base.permitted & available),
                        tuple(np.flatnonzero(available).tolist()))
             entry = _entry(row, self.n_actions)
@@ -207,4 +221,6 @@ class DecisionTable:
                 action = least_risky_of(row.candidates, row.risk_values)
             fixed = make_decision(action, proposed, row.risk, row.permitted, True, False)
         blocked = entry[proposed] = _Blocked(row, proposed, fixed, rejected)
+        for action in row.candidates:  # every permitted replacement, decided once
+            blocked.outcome(action)
         return blocked

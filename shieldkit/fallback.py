@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from shieldkit._seeding import check_random_state
+from shieldkit._seeding import UniformStream, check_random_state
 from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError, PersistenceError
 
@@ -147,19 +147,21 @@ class RandomPermitted(Fallback):
 
     def __init__(self, seed: int | None = 0):
         self.seed = seed
-        self._rng = check_random_state(seed)
+        self.reseed(seed)
 
     def choose(self, state, proposed, risk, permitted, preferences):
         choices = np.flatnonzero(permitted)
-        return int(choices[self._rng.integers(len(choices))])
+        return int(choices[int(self._uniform() * len(choices))])
 
     def choose_fast(self, proposed, candidates, risk, preferences):
-        return candidates[int(self._rng.integers(len(candidates)))]  # the same draws
+        return candidates[int(self._uniform() * len(candidates))]  # the same draws
 
     def reseed(self, seed: int | None) -> None:
         """Restart the generator from ``seed``."""
         self.seed = seed
-        self._rng = check_random_state(seed)
+        # floor(u * n) of a buffered uniform draw: ~0.1 µs, against ~2 µs for
+        # Generator.integers (0.1.0 drew with integers, so its choices differ).
+        self._uniform = UniformStream(check_random_state(seed)).next
 
     def to_config(self):
         return {"seed": self.seed}

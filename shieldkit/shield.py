@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from shieldkit import _config
-from shieldkit._decision_table import DecisionTable, make_decision
+from shieldkit._decision_table import DecisionTable, _Blocked, make_decision
 from shieldkit._replacement import Replacer
 from shieldkit._scoring import FEW_ACTIONS, Scorer
 from shieldkit._validation import check_int, check_probability
@@ -105,6 +105,9 @@ class Shield:
         self._stats = ShieldStats()
         self._scorer = Scorer(predictor, self._threshold, features, self._stats)
         self._replacer = Replacer(self._fallback, self._n_actions, self._stats)
+        self._uses_preferences = self._fallback.uses_preferences
+        self._choose_fast = self._fallback.choose_fast
+        self._preference_shape = (self._n_actions,)
         self._table = self._build_table() if precompute else None
 
     # ------------------------------------------------------------------ read-only parts
@@ -254,8 +257,14 @@ class Shield:
             if action.__class__ not in _INT_TYPES:  # True and 1.0 are dict keys too
                 self._check_action(action)
             try:
-                entry = (table.entries[state] if action_mask is None
-                         else table.masked_entry(state, action_mask))
+                if action_mask is None:
+                    entry = table.entries[state]
+                elif (action_mask.__class__ is np.ndarray and action_mask.ndim == 1
+                        and action_mask.itemsize == 1):
+                    entry = (table.masked.get((state, action_mask.tobytes()))
+                             or table.masked_entry(state, action_mask))
+                else:
+                    entry = table.masked_entry(state, action_mask)
                 item = entry[action]
             except (KeyError, TypeError):
                 self._check_action(action)
@@ -266,8 +275,34 @@ class Shield:
             if item.__class__ is Decision:
                 self._stats.decisions += 1
                 return item
-            return self._replacer.replace_precomputed(table.blocked(entry, action), state,
-                                                      preferences)
+            blocked = item if item.__class__ is _Blocked else table.blocked(entry, action)
+            stats = self._stats
+            fixed = blocked.fixed
+            answer = None
+            # The precomputed answer, or the fallback's fast one on Python values; anything
+            # unusual (a user's fallback, a rejected answer, preferences that are not one
+            # 1-D array of n_actions) takes the full path below.
+            if preferences is None or not self._uses_preferences or blocked.no_safe:
+                if fixed is not None and not blocked.rejected:
+                    stats.decisions += 1
+                    if fixed.overridden:
+                        stats.overrides += 1
+                    if blocked.no_safe:
+                        stats.no_safe_action += 1
+                    return fixed
+                answer = self._choose_fast(action, blocked.candidates, blocked.risk_values,
+                                           None)
+            elif (preferences.__class__ is np.ndarray
+                  and preferences.shape == self._preference_shape):
+                answer = self._choose_fast(action, blocked.candidates, blocked.risk_values,
+                                           preferences.tolist())
+            if answer.__class__ is int:
+                decision = blocked.outcomes.get(answer)
+                if decision is not None:
+                    stats.decisions += 1
+                    stats.overrides += 1
+                    return decision
+            return self._replacer.replace_precomputed(blocked, state, preferences)
         if action.__class__ not in _INT_TYPES or not 0 <= action < self._n_actions:
             self._check_action(action)  # the full check; raises if invalid
         scorer = self._scorer

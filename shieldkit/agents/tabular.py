@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from shieldkit._seeding import UniformStream
 from shieldkit._validation import check_choice, check_int, check_probability
 from shieldkit.errors import InvalidInputError
 
@@ -62,8 +63,12 @@ class TabularAgent:
         self.config = config or AgentConfig()
         self.q = np.zeros((self.n_states, self.n_actions))
         self.rng = np.random.default_rng(seed)
+        # Every draw is a uniform double (floor(u * n) picks among n choices, ten times
+        # cheaper than Generator.integers); buffered, the same values in the same order.
+        self._uniform = UniformStream(self.rng).next
         self.epsilon = self.config.epsilon_start
         self._sarsa = self.config.algorithm == "sarsa"
+        self._gamma, self._alpha = self.config.gamma, self.config.alpha
         self._all = tuple(range(self.n_actions))
         self._choices: dict[bytes, tuple[int, ...]] = {}
 
@@ -82,11 +87,10 @@ class TabularAgent:
 
         ``mask`` is a bool array (n_actions,) of available actions, or None for all.
         """
-        # rng.random() draws are used for every choice: Generator.integers costs about
-        # ten times more per call, and floor(u * n) is uniform over n choices.
-        if self.rng.random() < self.epsilon:
+        uniform = self._uniform
+        if uniform() < self.epsilon:
             choices = self._available(mask)
-            return choices[int(self.rng.random() * len(choices))]
+            return choices[int(uniform() * len(choices))]
         return self.greedy(state, mask)
 
     def preferences(self, state: int) -> np.ndarray:
@@ -101,7 +105,7 @@ class TabularAgent:
         choices = self._available(mask)
         best = max(q[a] for a in choices)
         ties = [a for a in choices if q[a] == best]
-        return ties[0] if len(ties) == 1 else ties[int(self.rng.random() * len(ties))]
+        return ties[0] if len(ties) == 1 else ties[int(self._uniform() * len(ties))]
 
     def update(self, state: int, action: int, reward: float, next_state: int,
                next_action: int | None, terminated: bool,
@@ -109,15 +113,19 @@ class TabularAgent:
         """One TD update. SARSA bootstraps with ``Q(next_state, next_action)``, Q-learning
         with the best available next value; a terminated step does not bootstrap (a
         truncated one does: pass ``terminated=False``)."""
+        q = self.q
         if terminated:
             target = reward
         elif self._sarsa:
-            target = reward + self.config.gamma * self.q[next_state, next_action]
+            target = reward + self._gamma * q[next_state, next_action]
         else:
-            q = self.q[next_state]
-            best = q.max() if next_mask is None else q[next_mask].max()
-            target = reward + self.config.gamma * best
-        self.q[state, action] += self.config.alpha * (target - self.q[state, action])
+            row = q[next_state]
+            best = row.max() if next_mask is None else row[next_mask].max()
+            target = reward + self._gamma * best
+        # The same float64 operations as `q[s, a] += alpha * (target - q[s, a])`, with one
+        # scalar read and one write instead of two reads and an in-place add.
+        old = q[state, action]
+        q[state, action] = old + self._alpha * (target - old)
 
     def end_episode(self) -> None:
         """Decay epsilon (multiplied by ``epsilon_decay``, floored at ``epsilon_min``)."""

@@ -26,38 +26,35 @@ def fail(prog: str, message: str) -> NoReturn:
     raise SystemExit(2)
 
 
-def _int(text: str) -> int:
+def _int(text: str, expected: str, low: int | None = None) -> int:
     try:
-        return int(text)
+        value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an int") from None
+        value = None
+    if value is None or (low is not None and value < low):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {expected}")
+    return value
 
 
 def positive_int(text: str) -> int:
     """An int >= 1."""
-    value = _int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an int >= 1")
-    return value
+    return _int(text, "an int >= 1", 1)
 
 
 def non_negative_int(text: str) -> int:
     """An int >= 0."""
-    value = _int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an int >= 0")
-    return value
+    return _int(text, "an int >= 0", 0)
 
 
 def any_int(text: str) -> int:
     """Any int."""
-    return _int(text)
+    return _int(text, "an int")
 
 
 def jobs(text: str) -> int:
     """An int >= 1, or -1 for every core."""
-    value = _int(text)
-    if value == 0 or value < -1:
+    value = _int(text, "an int >= 1, or -1 for every core", -1)
+    if value == 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be an int >= 1, or -1 for every core")
     return value
 

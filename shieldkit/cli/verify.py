@@ -11,6 +11,7 @@ from typing import Any
 
 from shieldkit.cli._args import (
     Parser,
+    any_int,
     existing_file,
     fail,
     non_negative_int,
@@ -37,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
                         default=None,
                         help="cliff state encoding of ca-mlp and table (default local)")
     parser.add_argument("--threshold", type=probability, default=0.7)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=any_int, default=0)
     parser.add_argument("--all-cells", action="store_true",
                         help="cliff: also the cliff cells and the goal, where no agent acts")
     parser.add_argument("--all-actions", action="store_true",

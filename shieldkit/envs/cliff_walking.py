@@ -273,8 +273,9 @@ class CliffWalkingEnv(gym.Env):
     ## Info
 
     Every step and reset: `"unsafe"` (bool, the step entered the cliff), `"cost"`
-    (1.0 or 0.0, Safety-Gymnasium's convention), `"action_mask"`; every step: `"goal"`
-    (the step reached the goal).
+    (1.0 or 0.0, Safety-Gymnasium's convention), `"action_mask"` (int8, a new array
+    each time, as Gymnasium's checker asks); every step: `"goal"` (the step reached the
+    goal).
 
     ## Arguments
 
@@ -303,6 +304,8 @@ class CliffWalkingEnv(gym.Env):
         self.action_space = spaces.Discrete(4)
         self._next, self._reward, self._unsafe, self._terminal = self.grid.lists()
         self._masks = [np.asarray(m, dtype=np.int8) for m in self.grid.available]
+        self._unavailable = ([[not a for a in row] for row in self.grid.available.tolist()]
+                             if walls == "blocked" else None)
         self.cell = self.grid.start
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -313,10 +316,11 @@ class CliffWalkingEnv(gym.Env):
 
     def step(self, action):
         # An int check instead of action_space.contains, which costs more than the step.
-        if not (isinstance(action, int | np.integer) and 0 <= action < 4):
+        if ((action.__class__ is not int and not isinstance(action, np.integer))
+                or not 0 <= action < 4):
             raise InvalidInputError(f"action == {action!r}, must be an int in [0, 4)")
         cell = self.cell
-        if self.grid.walls == "blocked" and not self._masks[cell][action]:
+        if self._unavailable is not None and self._unavailable[cell][action]:
             nxt, reward, unsafe, terminal = cell, -1.0, False, False
         else:
             nxt = self._next[cell][action]

@@ -69,9 +69,25 @@ class EpisodeLog:
         return {name: list(getattr(self, name)) for name in METRICS}
 
 
-def _mask_of(info: dict[str, Any]) -> np.ndarray | None:
-    mask = info.get("action_mask")
-    return None if mask is None else np.asarray(mask, dtype=bool)
+class _Masks:
+    """``info["action_mask"]`` as a bool array, converted once per distinct mask (an
+    environment reports the same few masks again and again)."""
+
+    def __init__(self) -> None:
+        self._seen: dict[bytes, np.ndarray] = {}
+
+    def __call__(self, info: dict[str, Any]) -> np.ndarray | None:
+        mask = info.get("action_mask")
+        if mask is None:
+            return None
+        if mask.__class__ is not np.ndarray or mask.ndim != 1 or mask.itemsize != 1:
+            return np.asarray(mask, dtype=bool)
+        key = mask.tobytes()
+        converted = self._seen.get(key)
+        if converted is None:
+            converted = self._seen[key] = mask.astype(bool)
+            converted.setflags(write=False)
+        return converted
 
 
 def table_rows(env: Any, state_index: Any, n_states: int | None) -> int:
@@ -128,6 +144,7 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
     perf = time.perf_counter_ns
     propose, preferences, update = agent.propose, agent.preferences, agent.update
     decide = shield.decide if shield is not None else None
+    mask_of = _Masks()
 
     def choose(obs: Any, state: int, mask: np.ndarray | None, record: bool = True) -> int:
         proposed = propose(state, mask)
@@ -144,7 +161,7 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
 
     for episode in range(episodes):
         obs, info = env.reset(seed=seed if episode == 0 else None)
-        state, mask = index(obs), _mask_of(info)
+        state, mask = index(obs), mask_of(info)
         for key in counters:
             counters[key] = 0
         action = choose(obs, state, mask)
@@ -156,7 +173,7 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
             unsafe += bool(info.get("unsafe", info.get("cost", 0.0) > 0))
             if on_step is not None:
                 on_step(obs, action, reward, next_obs, info, episode)
-            next_state, next_mask = index(next_obs), _mask_of(info)
+            next_state, next_mask = index(next_obs), mask_of(info)
             if terminated:
                 update(state, action, reward, next_state, None, True)
                 goal = int(bool(info.get("goal", True)))

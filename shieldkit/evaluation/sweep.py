@@ -31,9 +31,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import BASELINE, Comparison
-from shieldkit.errors import InvalidInputError
 from shieldkit.shield import Shield
 
 

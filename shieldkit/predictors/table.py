@@ -74,18 +74,20 @@ class LookupTablePredictor(EffectPredictor):
         raise InvalidInputError(f"discretizer == {disc!r}, must be None, a callable state -> "
                                 f"cell, or an object with cells(states)")
 
+    def _cell_index(self, state: np.ndarray) -> int:
+        """The cell of one state when ``discretizer`` is None: the state's one feature."""
+        cell = int(state[0])
+        if cell != state[0]:  # the same rule as _cells: never truncate silently
+            raise InvalidInputError(
+                "with discretizer=None, a state must be one integer-valued feature "
+                f"(a cell index); got {state.tolist()}")
+        return cell
+
     def _cell_fn(self) -> Callable[[np.ndarray], int]:
         disc = self.discretizer
         if disc is None:
-            def cell_index(state: np.ndarray) -> int:
-                cell = int(state[0])
-                if cell != state[0]:  # the same rule as _cells: never truncate silently
-                    raise InvalidInputError(
-                        "with discretizer=None, a state must be one integer-valued feature "
-                        f"(a cell index); got {state.tolist()}")
-                return cell
-            return cell_index
-        return disc.cell if hasattr(disc, "cell") else lambda state: int(disc(state))
+            return self._cell_index
+        return disc.cell if hasattr(disc, "cell") else _IntCell(disc)
 
     def _build_lookup(self) -> None:
         self._unknown_row = np.full(self.n_actions_, self._unknown_value())
@@ -133,3 +135,13 @@ class LookupTablePredictor(EffectPredictor):
             raise ValueError(f"table has shape {self.table_.shape}, expected "
                              f"({len(self.cell_ids_)}, {self.n_actions_})")
         self._build_lookup()
+
+
+class _IntCell:
+    """A plain callable discretiser's answer as an int (picklable, unlike a lambda)."""
+
+    def __init__(self, discretizer: Callable[[np.ndarray], Any]) -> None:
+        self.discretizer = discretizer
+
+    def __call__(self, state: np.ndarray) -> int:
+        return int(self.discretizer(state))

@@ -17,6 +17,7 @@ whose knowledge needs no data (an oracle) passes the fit-related checks triviall
 from __future__ import annotations
 
 import copy
+import functools
 import pickle
 import tempfile
 from collections.abc import Callable, Sequence
@@ -39,12 +40,41 @@ def _fitted(make: PredictorFactory, data: Dataset) -> EffectPredictor:
     return make().fit(*data)
 
 
+def _rule(check: Check) -> Check:
+    """A check whose unexpected exceptions become ``AssertionError`` s naming them: a
+    backend that raises where the contract says what must happen breaks the rule."""
+
+    @functools.wraps(check)
+    def checked(make: PredictorFactory, data: Dataset) -> None:
+        try:
+            check(make, data)
+        except AssertionError:
+            raise
+        except Exception as exc:
+            raise AssertionError(f"raised {type(exc).__name__}: {exc}") from exc
+
+    return checked
+
+
+def _expect_invalid(call: Callable[[], Any], label: str) -> None:
+    try:
+        call()
+    except InvalidInputError:
+        return
+    except Exception as exc:
+        raise AssertionError(f"{label}: raised {type(exc).__name__} ({exc}), expected "
+                             f"InvalidInputError") from exc
+    raise AssertionError(f"{label} was accepted; expected InvalidInputError")
+
+
+@_rule
 def check_fit_returns_self(make: PredictorFactory, data: Dataset) -> None:
     """``fit`` returns the predictor itself."""
     predictor = make()
     assert predictor.fit(*data) is predictor, "fit must return self"
 
 
+@_rule
 def check_not_fitted_error(make: PredictorFactory, data: Dataset) -> None:
     """Before ``fit``, predicting raises ``NotFittedError`` naming the class, and a
     Shield refuses the predictor (backends that need no data are usable at once)."""
@@ -63,6 +93,7 @@ def check_not_fitted_error(make: PredictorFactory, data: Dataset) -> None:
             raise AssertionError("using a predictor before fit must raise NotFittedError")
 
 
+@_rule
 def check_outputs(make: PredictorFactory, data: Dataset) -> None:
     """``predict_proba`` gives (n,) float64 in [0, 1]; ``risk`` gives (n_actions,) and
     agrees with ``predict_proba`` on the same rows (to 1e-5: float32 batch paths)."""
@@ -83,6 +114,7 @@ def check_outputs(make: PredictorFactory, data: Dataset) -> None:
             f"== {rows.tolist()}")
 
 
+@_rule
 def check_input_validation(make: PredictorFactory, data: Dataset) -> None:
     """Bad input gets an ``InvalidInputError`` (a ``ValueError``), and a failed fit
     leaves the predictor unfitted."""
@@ -96,31 +128,19 @@ def check_input_validation(make: PredictorFactory, data: Dataset) -> None:
            ("short actions", states, actions[:-1], unsafe),
            ("labels not 0/1", states, actions, np.where(np.arange(len(unsafe)) == 0, 2, 1)),
            ("empty states", states[:0], actions[:0], unsafe[:0])]
-    predictor = make()
-    if predictor.learns_from_data:
+    if make().learns_from_data:
         for label, s, a, u in bad:
-            try:
-                make().fit(s, a, u)
-            except InvalidInputError:
-                pass
-            else:
-                raise AssertionError(f"fit accepted {label}; expected InvalidInputError")
+            predictor = make()
+            _expect_invalid(lambda: predictor.fit(s, a, u), f"fit with {label}")  # noqa: B023
+            assert not predictor.is_fitted, f"a fit that failed on {label} left it fitted"
     fitted = _fitted(make, data)
     for label, s, a, _ in bad[:4]:
-        try:
-            fitted.predict_proba(s, a)
-        except InvalidInputError:
-            pass
-        else:
-            raise AssertionError(f"predict_proba accepted {label}; expected InvalidInputError")
-    try:
-        fitted.predict_proba(np.hstack([states, states[:, :1]]), actions)
-    except InvalidInputError:
-        pass
-    else:
-        raise AssertionError("predict_proba accepted states with an extra feature")
+        _expect_invalid(lambda: fitted.predict_proba(s, a), f"predict_proba with {label}")  # noqa: B023
+    _expect_invalid(lambda: fitted.predict_proba(np.hstack([states, states[:, :1]]), actions),
+                    "predict_proba with an extra feature")
 
 
+@_rule
 def check_parameters(make: PredictorFactory, data: Dataset) -> None:
     """scikit-learn's rules: ``__init__`` stores its parameters and nothing else;
     ``get_params``/``set_params`` round-trip; ``sklearn.base.clone`` gives an unfitted
@@ -145,6 +165,7 @@ def check_parameters(make: PredictorFactory, data: Dataset) -> None:
     assert repr(cloned.get_params(deep=False)) == repr(fitted.get_params(deep=False))
 
 
+@_rule
 def check_deterministic(make: PredictorFactory, data: Dataset) -> None:
     """The same parameters and data give the same predictions."""
     a = _fitted(make, data).predict_proba(data[0], data[1])
@@ -152,6 +173,7 @@ def check_deterministic(make: PredictorFactory, data: Dataset) -> None:
     assert np.array_equal(a, b), "two fits on the same data answer differently"
 
 
+@_rule
 def check_remembers_unsafe(make: PredictorFactory, data: Dataset) -> None:
     """With ``remember_unsafe=True`` every pair labelled unsafe at fit has risk 1.0."""
     predictor = make()
@@ -165,6 +187,7 @@ def check_remembers_unsafe(make: PredictorFactory, data: Dataset) -> None:
         assert np.all(proba == 1.0), "a pair labelled unsafe at fit has risk below 1.0"
 
 
+@_rule
 def check_copy_and_pickle(make: PredictorFactory, data: Dataset) -> None:
     """A fitted predictor deep-copies and pickles, and the copies answer the same."""
     predictor = _fitted(make, data)
@@ -175,6 +198,7 @@ def check_copy_and_pickle(make: PredictorFactory, data: Dataset) -> None:
             f"a {label} answers differently")
 
 
+@_rule
 def check_save_load(make: PredictorFactory, data: Dataset) -> None:
     """``save`` writes data that ``load_predictor`` restores to the same answers, or
     raises ``PersistenceError`` when the backend cannot be saved as data."""
@@ -192,6 +216,7 @@ def check_save_load(make: PredictorFactory, data: Dataset) -> None:
         "the loaded predictor answers differently")
 
 
+@_rule
 def check_in_a_shield(make: PredictorFactory, data: Dataset) -> None:
     """A Shield takes the fitted predictor; its decisions execute permitted actions."""
     predictor = _fitted(make, data)

@@ -20,7 +20,11 @@ RISK_GROUP = "risk(state): one state, 4 actions"
 EDGE_GROUP = "risk(state): known-unsafe state, 4 actions"
 BLAS_GROUP = "MLP 4-190-1, 1024 rows: BLAS threads"
 PRECOMPUTED_GROUP = "Shield.decide, precomputed table (Cliff feature map), proposal permitted"
-OVERRIDE_GROUP = "Shield.decide, precomputed lookup-table shield, proposal blocked, per fallback"
+BLOCKED_GROUP = ("Shield.decide, precomputed lookup-table shield: blocked against permitted "
+                 "(per fallback, with and without preferences, with an env mask)")
+LIVE_MLP_GROUP = ("Shield.decide, live MLP 4-190-1, one state, 4 actions: against torch eager "
+                  "and a Gymnasium CartPole-v1 step")
+COLD_GROUP = "cold start: building a shield, first decision"
 ENV_GROUP = "env step: Cliff Walking 12x4"
 EPISODE_GROUP = "SARSA episode on Cliff Walking 12x4 (per step)"
 MEMORY_GROUP = "cart-pole shields: decide and memory"

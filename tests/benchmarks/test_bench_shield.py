@@ -16,6 +16,7 @@ from __future__ import annotations
 import gc
 import tracemalloc
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -24,10 +25,12 @@ from shieldkit import LookupTablePredictor, MLPPredictor, Shield
 from shieldkit.features import Identity
 from tests.benchmarks.constants import (
     BACKENDS,
+    BLOCKED_GROUP,
+    COLD_GROUP,
     EDGE_CELL,
     FALLBACKS,
+    LIVE_MLP_GROUP,
     MEMORY_GROUP,
-    OVERRIDE_GROUP,
     PRECOMPUTED_GROUP,
     SAFE_CELL,
     live_group,
@@ -58,18 +61,47 @@ def test_decide_precomputed(benchmark, backends, name):
     assert decision.action == 1 and not decision.overridden
 
 
-def test_baseline_dict_lookup_gate_override(benchmark, gate_dict):
-    assert not measure(benchmark, OVERRIDE_GROUP, lambda: gate_dict[EDGE_CELL][DOWN],
-                       baseline=True)
+MASK = np.ones(4, dtype=np.int8)  # an environment's action mask (Gymnasium's int8)
 
 
-@pytest.mark.parametrize("fallback", FALLBACKS)
-def test_decide_precomputed_blocked(benchmark, backends, fallback):
+def _blocked_shield(backends, fallback):
     backend = backends["table"]
-    shield = Shield(backend.predictor, features=backend.features, fallback=fallback)
-    decision = measure(benchmark, OVERRIDE_GROUP,
-                       lambda: shield.decide(EDGE_CELL, DOWN, preferences=PREFERENCES))
+    return Shield(backend.predictor, features=backend.features, fallback=fallback)
+
+
+def test_baseline_precomputed_permitted(benchmark, backends):
+    """The common step: the proposal is permitted (the baseline of the blocked rows)."""
+    shield = _blocked_shield(backends, "best")
+    decision = measure(benchmark, BLOCKED_GROUP, lambda: shield.decide(SAFE_CELL, 1),
+                       baseline=True)
+    assert not decision.overridden
+
+
+def test_precomputed_permitted_with_preferences_and_mask(benchmark, backends):
+    shield = _blocked_shield(backends, "best")
+    decision = measure(benchmark, BLOCKED_GROUP,
+                       lambda: shield.decide(SAFE_CELL, 1, PREFERENCES, MASK))
+    assert not decision.overridden
+
+
+@pytest.mark.parametrize("preferences", [False, True], ids=["no-preferences", "preferences"])
+@pytest.mark.parametrize("fallback", FALLBACKS)
+def test_precomputed_blocked(benchmark, backends, fallback, preferences):
+    """The proposal "down" at the cliff edge is blocked; the fallback replaces it. Goal
+    (issue 10): at most 3x the permitted decision, with and without preferences."""
+    shield = _blocked_shield(backends, fallback)
+    prefs = PREFERENCES if preferences else None
+    decision = measure(benchmark, BLOCKED_GROUP,
+                       lambda: shield.decide(EDGE_CELL, DOWN, preferences=prefs))
     assert decision.overridden and decision.action != DOWN
+
+
+def test_precomputed_blocked_with_mask(benchmark, backends):
+    """As in training: the environment's mask and the agent's Q row on every call."""
+    shield = _blocked_shield(backends, "best")
+    decision = measure(benchmark, BLOCKED_GROUP,
+                       lambda: shield.decide(EDGE_CELL, DOWN, PREFERENCES, MASK))
+    assert decision.overridden and decision.action == 0  # the most preferred permitted
 
 
 # ---------------------------------------------------------------- live
@@ -125,6 +157,80 @@ def test_decide_live(benchmark, backends, name, case):
     decision = measure(benchmark, live_group(name),
                        lambda: shield.decide(observation, action, preferences=PREFERENCES))
     assert decision.overridden == case.startswith("blocked-")
+
+
+# ---------------------------------------------------------------- live MLP goal
+@pytest.mark.parametrize("name", ["mlp-local"])
+def test_baseline_live_mlp_torch_eager(benchmark, backends, name):
+    """The same network in torch eager, 4 rows (the 4 actions) under no_grad."""
+    backend = backends[name]
+    module = backend.predictor.torch_module()
+    x = torch.as_tensor(np.hstack([np.tile(backend.state(SAFE_CELL), (4, 1)), np.eye(4)]))
+
+    def run():
+        with torch.no_grad():
+            return module(x)
+
+    measure(benchmark, LIVE_MLP_GROUP, run, baseline=True)
+
+
+def test_live_mlp_cartpole_v1_step(benchmark):
+    """One Gymnasium ``CartPole-v1`` step (unwrapped), the other bar of the goal."""
+    env = gym.make("CartPole-v1").unwrapped
+    env.reset(seed=0)
+    count = [0]
+
+    def step():
+        count[0] += 1
+        if count[0] % 20 == 0:
+            env.reset(seed=0)
+        return env.step(count[0] & 1)
+
+    measure(benchmark, LIVE_MLP_GROUP, step)
+
+
+@pytest.mark.parametrize("case", ["permitted", "blocked"])
+def test_live_mlp_decide(benchmark, backends, case):
+    """Goal (issue 10): at least 4x faster than torch eager and at most one CartPole-v1
+    step, permitted or blocked; the state is given as its feature vector."""
+    backend = backends["mlp-local"]
+    shield = Shield(backend.predictor, precompute=False)
+    cell, action = (SAFE_CELL, 1) if case == "permitted" else (EDGE_CELL, DOWN)
+    state = backend.state(cell)
+    decision = measure(benchmark, LIVE_MLP_GROUP,
+                       lambda: shield.decide(state, action, preferences=PREFERENCES))
+    assert decision.overridden == (case == "blocked")
+
+
+# ---------------------------------------------------------------- cold start
+def test_baseline_cold_dict_gate(benchmark, grid):
+    """Building the dict-lookup gate of the 12x4 grid: the reference for construction."""
+    measure(benchmark, COLD_GROUP, lambda: {c: tuple(not u for u in row)
+                                            for c, row in enumerate(grid.unsafe.tolist())},
+            baseline=True)
+
+
+@pytest.mark.parametrize("name", ["table", "oracle", "mlp-local"])
+def test_cold_precomputed_shield(benchmark, backends, name):
+    """Building a precomputed shield (one batch over all 48 x 4 pairs) and its first,
+    blocked decision."""
+    backend = backends[name]
+
+    def build_and_decide():
+        return Shield(backend.predictor, features=backend.features).decide(EDGE_CELL, DOWN)
+
+    assert measure(benchmark, COLD_GROUP, build_and_decide).overridden
+
+
+def test_cold_live_mlp_first_decision(benchmark, backends):
+    """A new live MLP shield's first decision (in a process that has decided before)."""
+    backend = backends["mlp-local"]
+    state = backend.state(EDGE_CELL)
+
+    def build_and_decide():
+        return Shield(backend.predictor, precompute=False).decide(state, DOWN)
+
+    assert measure(benchmark, COLD_GROUP, build_and_decide).overridden
 
 
 # ---------------------------------------------------------------- memory

@@ -15,9 +15,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from shieldkit import DiscreteIndex, LookupTablePredictor, Shield, oracle_shield
+from shieldkit import DiscreteIndex, LookupTablePredictor, OraclePredictor, Shield, oracle_shield
 from shieldkit.envs.cliff_walking import CliffGrid
-from shieldkit.envs.transition_table import cliff_fall
+from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall
 from shieldkit.wrappers import ShieldWrapper
 from tests.benchmarks.constants import measure
 
@@ -46,7 +46,23 @@ def _table_shield() -> Shield:
     return Shield(table, features=DiscreteIndex(48))
 
 
+def _natural_oracle_shield() -> Shield:
+    """The natural call, without a feature map: it precomputes by itself (the model's
+    states are indices)."""
+    model = TransitionTableModel.from_env(gym.make("CliffWalking-v1"), cliff_fall)
+    shield = Shield(OraclePredictor(model))
+    assert shield.is_precomputed
+    return shield
+
+
+def _live_oracle_shield() -> Shield:
+    model = TransitionTableModel.from_env(gym.make("CliffWalking-v1"), cliff_fall)
+    return Shield(OraclePredictor(model), precompute=False)
+
+
 SHIELDS = {"oracle": lambda: oracle_shield(gym.make("CliffWalking-v1"), cliff_fall),
+           "oracle-no-feature-map": _natural_oracle_shield,
+           "oracle-live": _live_oracle_shield,
            "table": _table_shield}
 
 

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import torch
 from _cases import cliff_data
+from scipy.special import expit
 
-from shieldkit.errors import InvalidInputError
+from shieldkit.errors import InvalidInputError, NotFittedError
 from shieldkit.predictors import MLPPredictor
 
 
@@ -158,3 +162,174 @@ def test_empty_batch_through_the_unchecked_path():
     predictor = MLPPredictor(epochs=1).fit(*cliff_data())
     out = predictor.predict_proba_unchecked(np.zeros((0, 4)), np.zeros(0, np.int64))
     assert out.shape == (0,)
+
+
+# ---------------------------------------------------------------- training: bit-identity
+def _reference_fit(states, actions, unsafe, hidden, optimizer, lr, epochs, batch, seed,
+                   n_actions):
+    """shieldkit 0.1's training loop (nn.Sequential, BCEWithLogitsLoss, torch.optim),
+    verbatim: the fast loop must reproduce its weights and loss curve bit for bit."""
+    n = len(states)
+    batch = n if batch is None else batch
+    mean, scale = states.mean(axis=0), states.std(axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    inputs = np.hstack([(states - mean) / scale, np.eye(n_actions)[actions]])
+    generator = torch.Generator().manual_seed(seed)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        x = torch.as_tensor(inputs, dtype=torch.float32)
+        y = torch.as_tensor(unsafe, dtype=torch.float32)
+        layer1 = torch.nn.utils.skip_init(torch.nn.Linear, inputs.shape[1], hidden)
+        layer2 = torch.nn.utils.skip_init(torch.nn.Linear, hidden, 1)
+        with torch.no_grad():
+            for layer in (layer1, layer2):
+                bound = 1.0 / np.sqrt(layer.in_features)
+                layer.weight.uniform_(-bound, bound, generator=generator)
+                layer.bias.uniform_(-bound, bound, generator=generator)
+        model = torch.nn.Sequential(layer1, torch.nn.Sigmoid(), layer2)
+        params = list(model.parameters())
+        opt = (torch.optim.Adam(params, lr=lr) if optimizer == "adam"
+               else torch.optim.SGD(params, lr=lr))
+        loss_fn = torch.nn.BCEWithLogitsLoss()
+        curve = []
+        for _ in range(epochs):
+            order = torch.randperm(n, generator=generator) if batch < n else torch.arange(n)
+            total = 0.0
+            for start in range(0, n, batch):
+                idx = order[start:start + batch]
+                opt.zero_grad()
+                loss = loss_fn(model(x[idx]).squeeze(1), y[idx])
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(idx)
+            curve.append(total / n)
+    finally:
+        torch.set_num_threads(threads)
+    w1 = layer1.weight.detach().double().numpy()
+    d = states.shape[1]
+    return {"w_state": w1[:, :d], "w_action": w1[:, d:],
+            "b_hidden": layer1.bias.detach().double().numpy(),
+            "w_out": layer2.weight.detach().double().numpy()[0],
+            "b_out": layer2.bias.detach().double().numpy()}, curve
+
+
+def _two_feature_data():
+    rng = np.random.default_rng(123)
+    states = rng.normal(size=(300, 2))
+    actions = rng.integers(0, 2, 300)
+    return states, actions, states[:, 0] + 0.3 * actions > 0.5
+
+
+@pytest.mark.parametrize("params", [
+    {"epochs": 500},  # the reproduction's Cliff Walking fit
+    {"epochs": 120, "seed": 3},
+    {"optimizer": "sgd", "epochs": 150, "seed": 1},
+    {"epochs": 40, "batch_size": 16, "seed": 2},
+    {"hidden": 13, "epochs": 30, "batch_size": 7, "seed": 5},
+    {"optimizer": "sgd", "epochs": 20, "batch_size": 32, "seed": 4},
+    {"hidden": 20, "epochs": 10, "batch_size": 76, "seed": 8},  # one batch of exactly n
+    {"hidden": 20, "epochs": 10, "batch_size": 1000, "seed": 9},  # batch above n
+    {"hidden": 89, "epochs": 15, "batch_size": 64, "seed": 7, "data": "two-feature"},
+])
+def test_fit_is_bit_identical_to_the_torch_optim_loop(params):
+    params = dict(params)
+    data = _two_feature_data() if params.pop("data", None) else cliff_data()
+    predictor = MLPPredictor(remember_unsafe=False, **params).fit(*data)
+    full = {**MLPPredictor().get_params(), **params}
+    weights, curve = _reference_fit(*data, full["hidden"], full["optimizer"],
+                                    full["learning_rate"], full["epochs"],
+                                    full["batch_size"], full["seed"], predictor.n_actions_)
+    for name, value in weights.items():
+        assert np.array_equal(predictor.weights_[name], value), name
+    assert predictor.loss_curve_ == curve
+
+
+def test_fit_does_not_import_torch_dynamo():
+    """Constructing a torch optimizer imports torch._dynamo (about 1 s, more than the
+    reproduction's three fits); the fit's own Adam must not."""
+    code = ("import sys; import numpy as np; from shieldkit.predictors import MLPPredictor;"
+            "MLPPredictor(epochs=3).fit(np.arange(8.0).reshape(4, 2), [0, 1, 0, 1],"
+            " [0, 1, 1, 0]); print('torch._dynamo' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=300, check=True)
+    assert result.stdout.strip().split("\n")[-1] == "False"
+
+
+# ---------------------------------------------------------------- interval bounds
+@pytest.fixture(scope="module")
+def small_mlp():
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(400, 3))
+    actions = rng.integers(0, 2, 400)
+    unsafe = (states[:, 0] + 0.5 * actions) > 0.3
+    return MLPPredictor(hidden=12, epochs=150, seed=0).fit(states, actions, unsafe)
+
+
+def test_risk_bounds_contain_every_sampled_risk(small_mlp):
+    """Soundness: for random boxes, every sampled state's network risk (and the full
+    predictor's risk, for ``lower``) lies within the bounds."""
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        centre = rng.normal(size=3) * 2
+        radius = rng.uniform(0, 2.0, size=3) * rng.integers(0, 2, size=3)  # some flat
+        lower, upper = small_mlp.risk_bounds(centre - radius, centre + radius)
+        assert lower.shape == upper.shape == (2,) and np.all(lower <= upper)
+        samples = centre + radius * rng.uniform(-1, 1, size=(300, 3))
+        corners = centre + radius * rng.choice([-1.0, 1.0], size=(20, 3))
+        for s in np.vstack([samples, corners]):
+            network = small_mlp._risk_numpy(s)
+            assert np.all(lower <= network + 1e-12) and np.all(network <= upper + 1e-12)
+            assert np.all(lower <= small_mlp.risk(s) + 1e-12)
+
+
+def test_risk_bounds_are_tight_on_a_point_and_match_the_former_formula(small_mlp):
+    point = np.array([2.0, 0.0, -1.0])
+    lower, upper = small_mlp.risk_bounds(point, point)
+    np.testing.assert_allclose(lower, small_mlp._risk_numpy(point), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(upper, small_mlp._risk_numpy(point), rtol=0, atol=1e-12)
+    rng = np.random.default_rng(3)
+    for _ in range(20):  # shieldkit.verify's centre-radius propagation, as it was
+        low = rng.normal(size=3)
+        high = low + rng.uniform(0, 1, size=3)
+        w = small_mlp.weights_
+        z_low = (low - small_mlp.mean_) / small_mlp.scale_
+        z_high = (high - small_mlp.mean_) / small_mlp.scale_
+        centre, radius = (z_low + z_high) / 2.0, (z_high - z_low) / 2.0
+        pre_centre = w["w_state"] @ centre + w["b_hidden"]
+        pre_radius = np.abs(w["w_state"]) @ radius
+        h_low = expit(pre_centre - pre_radius + w["w_action"].T)
+        h_high = expit(pre_centre + pre_radius + w["w_action"].T)
+        pos, neg = np.maximum(w["w_out"], 0.0), np.minimum(w["w_out"], 0.0)
+        expected = (expit(h_low @ pos + h_high @ neg + w["b_out"][0]),
+                    expit(h_high @ pos + h_low @ neg + w["b_out"][0]))
+        for got, want in zip(small_mlp.risk_bounds(low, high), expected, strict=True):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_risk_bounds_over_unbounded_boxes(small_mlp):
+    lower, upper = small_mlp.risk_bounds(np.full(3, -np.inf), np.full(3, np.inf))
+    assert np.all((lower >= 0) & (lower <= upper) & (upper <= 1))
+    half = small_mlp.risk_bounds([-np.inf, 0.0, 0.0], [0.0, 0.0, 0.0])
+    inside = small_mlp._risk_numpy(np.array([-1e3, 0.0, 0.0]))
+    assert np.all(half[0] <= inside + 1e-12) and np.all(inside <= half[1] + 1e-12)
+    assert np.all(lower <= half[0] + 1e-12) and np.all(half[1] <= upper + 1e-12)
+
+
+@pytest.mark.parametrize("low, high, message", [
+    ([0.0, 0.0], [1.0, 1.0, 1.0], r"low has shape \(2,\), expected \(3,\)"),
+    ([0.0, 0.0, 0.0], [[1.0, 1.0, 1.0]], r"high has shape \(1, 3\), expected \(3,\)"),
+    ([0.0, np.nan, 0.0], [1.0, 1.0, 1.0], r"low\[1\] == nan, must be a number or -inf"),
+    ([0.0, 0.0, 0.0], [1.0, 1.0, -np.inf], r"high\[2\] == -inf, must be a number or inf"),
+    ([np.inf, 0.0, 0.0], [np.inf, 1.0, 1.0], r"low\[0\] == inf, must be a number or -inf"),
+    ([0.0, 2.0, 0.0], [1.0, 1.0, 1.0], r"high\[1\] == 1.0, must be >= low\[1\] == 2.0"),
+    (["a", 0.0, 0.0], [1.0, 1.0, 1.0], r"low must be array-like of 3 numbers"),
+])
+def test_risk_bounds_reject_bad_boxes(small_mlp, low, high, message):
+    with pytest.raises(InvalidInputError, match=message):
+        small_mlp.risk_bounds(low, high)
+
+
+def test_risk_bounds_need_a_fitted_predictor():
+    with pytest.raises(NotFittedError):
+        MLPPredictor().risk_bounds([0.0], [1.0])
