@@ -30,7 +30,7 @@ from shieldkit.testing import (
     unsafe_pairs,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # --------------------------------------------------------------------------- strategies
