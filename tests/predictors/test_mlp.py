@@ -1,4 +1,5 @@
-"""MLPPredictor: what the optimiser learns on Cliff Walking, the fast inference path."""
+"""MLPPredictor: what the optimiser learns on Cliff Walking, the fast inference path,
+training bit-identical to the torch.optim loop, interval bounds of the risk."""
 
 from __future__ import annotations
 

@@ -7,6 +7,8 @@ extreme weights and states that take the kernel's direct (unfactored) path.
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
 import os
 import subprocess
 import sys
@@ -212,6 +214,37 @@ def test_a_kernel_failing_its_self_check_is_not_used(monkeypatch):
     with pytest.warns(RuntimeWarning, match="using numpy"):
         assert mlp_module._load_kernel(required=False) is False
     with pytest.raises(ImportError, match="numba MLP kernel gives"):
+        mlp_module._load_kernel(required=True)
+
+
+class _FailingFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Makes importing the kernel module fail as a numba that cannot compile it would."""
+
+    def find_spec(self, name, path, target=None):
+        if name == "shieldkit.predictors._mlp_kernel":
+            return importlib.util.spec_from_loader(name, self)
+        return None
+
+    def create_module(self, spec):
+        return None
+
+    def exec_module(self, module):
+        raise RuntimeError("LLVM says no")
+
+
+def test_a_kernel_that_does_not_compile_is_not_used(monkeypatch):
+    import shieldkit.predictors as package
+
+    monkeypatch.delitem(sys.modules, "shieldkit.predictors._mlp_kernel", raising=False)
+    monkeypatch.delattr(package, "_mlp_kernel", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [_FailingFinder(), *sys.meta_path])
+    with pytest.warns(RuntimeWarning, match="does not compile.*LLVM says no"):
+        assert mlp_module._load_kernel(required=False) is False
+    with pytest.raises(ImportError, match="does not compile"):
+        mlp_module._load_kernel(required=True)
+    monkeypatch.setitem(sys.modules, "shieldkit.predictors._mlp_kernel", None)  # no numba
+    assert mlp_module._load_kernel(required=False) is False
+    with pytest.raises(ImportError, match="needs numba"):
         mlp_module._load_kernel(required=True)
 
 
