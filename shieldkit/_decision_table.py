@@ -151,6 +151,10 @@ class DecisionTable:
         self.threshold = threshold
         self.fallback = fallback
         self._precompute_fallback = fallback.precomputable
+        # For the shield's inlined fast path of a blocked proposal (Shield.decide).
+        self.uses_preferences = fallback.uses_preferences
+        self.choose_fast = fallback.choose_fast
+        self.preference_shape = (self.n_actions,)
         self.entries: dict[Any, dict[int, Any]] = {}
         self._rows: dict[Any, _Row] = {}
         mask = permitted(risk, threshold)

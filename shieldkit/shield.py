@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from shieldkit import _config
+from shieldkit._batch import decide_rows
 from shieldkit._decision_table import DecisionTable, _Blocked, make_decision
 from shieldkit._replacement import Replacer
 from shieldkit._scoring import FEW_ACTIONS, Scorer
@@ -105,9 +106,6 @@ class Shield:
         self._stats = ShieldStats()
         self._scorer = Scorer(predictor, self._threshold, features, self._stats)
         self._replacer = Replacer(self._fallback, self._n_actions, self._stats)
-        self._uses_preferences = self._fallback.uses_preferences
-        self._choose_fast = self._fallback.choose_fast
-        self._preference_shape = (self._n_actions,)
         self._table = self._build_table() if precompute else None
 
     # ------------------------------------------------------------------ read-only parts
@@ -276,13 +274,12 @@ class Shield:
                 self._stats.decisions += 1
                 return item
             blocked = item if item.__class__ is _Blocked else table.blocked(entry, action)
+            # Inlined DecisionTable.fast_replacement (a call here costs a third of a
+            # blocked decision): the precomputed answer, or the fallback's fast one.
             stats = self._stats
             fixed = blocked.fixed
             answer = None
-            # The precomputed answer, or the fallback's fast one on Python values; anything
-            # unusual (a user's fallback, a rejected answer, preferences that are not one
-            # 1-D array of n_actions) takes the full path below.
-            if preferences is None or not self._uses_preferences or blocked.no_safe:
+            if preferences is None or not table.uses_preferences or blocked.no_safe:
                 if fixed is not None and not blocked.rejected:
                     stats.decisions += 1
                     if fixed.overridden:
@@ -290,11 +287,11 @@ class Shield:
                     if blocked.no_safe:
                         stats.no_safe_action += 1
                     return fixed
-                answer = self._choose_fast(action, blocked.candidates, blocked.risk_values,
+                answer = table.choose_fast(action, blocked.candidates, blocked.risk_values,
                                            None)
             elif (preferences.__class__ is np.ndarray
-                  and preferences.shape == self._preference_shape):
-                answer = self._choose_fast(action, blocked.candidates, blocked.risk_values,
+                  and preferences.shape == table.preference_shape):
+                answer = table.choose_fast(action, blocked.candidates, blocked.risk_values,
                                            preferences.tolist())
             if answer.__class__ is int:
                 decision = blocked.outcomes.get(answer)
@@ -374,54 +371,8 @@ class Shield:
         -------
         BatchDecision
         """
-        proposed = np.asarray(actions)
-        n, k = len(proposed), self._n_actions
-        if (proposed.ndim != 1 or proposed.dtype.kind not in "iu"
-                or (n and (proposed.min() < 0 or proposed.max() >= k))):
-            raise InvalidInputError(f"actions == {actions!r}, must be {n} ints in [0, {k})")
-        proposed = proposed.astype(np.int64)
-        rows = np.ones(n, dtype=bool) if decided is None else np.asarray(decided, dtype=bool)
-        if rows.shape != (n,):
-            raise InvalidInputError(f"decided has shape {rows.shape}, expected ({n},)")
-        if scores is None:
-            risk = np.full((n, k), np.nan)
-            mask = np.zeros((n, k), dtype=bool)
-            if rows.any():
-                active = np.flatnonzero(rows)
-                chosen = (observations if rows.all()
-                          else [observations[i] for i in active.tolist()])
-                risk[active], mask[active] = self.score_observations(chosen)
-        else:
-            risk, mask = scores
-            mask = mask & permitted_by_rule(risk, self._threshold)
-        masks = None
-        if action_masks is not None:
-            masks = np.asarray(action_masks, dtype=bool)
-            if masks.shape != (n, k):
-                raise InvalidInputError(f"action_masks has shape {masks.shape}, expected "
-                                        f"({n}, {k})")
-            mask = mask & masks
-        prefs = None
-        if preferences is not None:
-            prefs = np.asarray(preferences, dtype=np.float64)
-            if prefs.shape != (n, k):
-                raise InvalidInputError(f"preferences has shape {prefs.shape}, expected "
-                                        f"({n}, {k})")
-        executed = proposed.copy()
-        overridden = np.zeros(n, dtype=bool)
-        no_safe = np.zeros(n, dtype=bool)
-        ok = mask[np.arange(n), proposed] | ~rows
-        self._stats.decisions += int(rows.sum()) - int((~ok).sum())
-        for i in np.flatnonzero(~ok).tolist():
-            row_risk = risk[i]
-            decision = self._replacer.replace(
-                observations[i], int(proposed[i]), row_risk, mask[i],
-                None if prefs is None else prefs[i], None if masks is None else masks[i],
-                row_risk.tolist() if k <= FEW_ACTIONS else None)
-            executed[i] = decision.action
-            overridden[i] = decision.overridden
-            no_safe[i] = decision.no_safe_action
-        return BatchDecision(executed, proposed, risk, mask, overridden, no_safe, rows)
+        return decide_rows(self, self._replacer, observations, actions, preferences,
+                           action_masks, decided, scores)
 
     # ------------------------------------------------------------------ replacing
     def _check_action(self, action: Any) -> None:
