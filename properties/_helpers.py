@@ -97,3 +97,34 @@ def risk_vectors(n_actions: int) -> st.SearchStrategy[np.ndarray]:
     neighbours are reached by shrinking; no NaN (see the fail-closed suite for those)."""
     return st.lists(st.floats(0.0, 1.0), min_size=n_actions, max_size=n_actions).map(
         lambda values: np.array(values, dtype=np.float64))
+
+
+# --------------------------------------------------------------------------- shared by the
+# wrapper, horizon and verification suites (and their planted-defect tests)
+#: What a failing Hypothesis property raises: the assertion, or several of them.
+FAILS = (AssertionError, BaseExceptionGroup)
+
+
+def no_shrink_settings():
+    """Settings for a planted-defect run: finding the defect is the point, not shrinking
+    it (a stateful counterexample can take seconds to shrink). A function, so that it
+    reads the profile loaded by ``conftest.py``."""
+    from hypothesis import Phase, settings
+
+    return settings(phases=[Phase.explicit, Phase.reuse, Phase.generate])
+
+
+def record(label: str) -> None:
+    """``hypothesis.event(label)`` inside a Hypothesis test; nothing outside one (a pinned
+    scenario that calls a state machine's rules directly)."""
+    from hypothesis import currently_in_test_context, event
+
+    if currently_in_test_context():
+        event(label)
+
+
+def nth_permitted(mask: Any, index: int) -> int:
+    """The ``index``-th True entry of ``mask`` (modulo their number): a drawn choice among
+    the actions a mask offers. ``mask`` must have a True entry."""
+    choices = np.flatnonzero(np.asarray(mask, dtype=bool))
+    return int(choices[index % len(choices)])

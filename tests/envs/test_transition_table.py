@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from shieldkit import InvalidInputError, OraclePredictor, oracle_shield
+from shieldkit import InvalidInputError, OraclePredictor, Shield, oracle_shield
 from shieldkit.envs.cliff_walking import CliffGrid
 from shieldkit.envs.transition_table import (
     TransitionTableModel,
@@ -86,3 +86,120 @@ def test_validation():
         model.unsafe_actions([48.0])
     with pytest.raises(InvalidInputError, match="state indices"):
         model.unsafe_batch(np.array([[0.5]]), np.array([0]))
+
+
+# ---------------------------------------------------------------------- slippery FrozenLake
+# Actions with several unsafe outcomes: on a slippery lake an action moves in its
+# direction or either perpendicular one, so it can reach two or three holes.
+LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3
+#: 5x5: from cell 12 (row 2, col 2) the holes are up (7), left (11) and right (13).
+CUSTOM_LAKE = ["SFFFF", "FFHFF", "FHFHF", "FFFFF", "HFFFG"]
+
+
+def hole_probability(env) -> np.ndarray:
+    """P(the next state is a hole) per (state, action), computed here: the outcomes of
+    ``env.unwrapped.P`` summed exactly (``math.fsum``), holes read from the map."""
+    import math
+
+    base = env.unwrapped
+    hole = base.desc.reshape(-1) == b"H"
+    return np.array([[math.fsum(p for p, nxt, _, _ in base.P[s][a] if hole[nxt])
+                      for a in range(base.action_space.n)]
+                     for s in range(base.observation_space.n)])
+
+
+def hole_outcomes(env) -> np.ndarray:
+    """How many of the outcomes of each (state, action) enter a hole (not counting the
+    absorbing hole states themselves)."""
+    base = env.unwrapped
+    hole = base.desc.reshape(-1) == b"H"
+    return np.array([[0 if hole[s] else sum(bool(hole[nxt]) for _, nxt, _, _ in base.P[s][a])
+                      for a in range(base.action_space.n)]
+                     for s in range(base.observation_space.n)])
+
+
+def check_unsafe_probability(env, tolerance, model_cls=TransitionTableModel):
+    """For every (state, action): ``unsafe_probability`` is the total probability of the
+    hole outcomes, ``unsafe_table`` is it ``> tolerance``, and the oracle shield on the
+    model permits exactly the actions whose hole probability is ``<= tolerance``."""
+    model = model_cls.from_env(env, frozen_lake_holes(env), tolerance=tolerance)
+    expected = hole_probability(env)
+    np.testing.assert_allclose(model.unsafe_probability, expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(model.unsafe_table, expected > tolerance)
+    shield = Shield(OraclePredictor(model))
+    for state in range(len(expected)):
+        np.testing.assert_array_equal(shield.action_mask(state), expected[state] <= tolerance,
+                                      err_msg=f"state {state}")
+
+
+def slippery(desc=None, success_rate=1 / 3):
+    kwargs = {} if desc is None else {"desc": desc}
+    return gym.make("FrozenLake-v1", is_slippery=True, success_rate=success_rate, **kwargs)
+
+
+LAKES = {
+    "4x4": (slippery, (0.0, 0.2, 0.5, 0.9)),  # sums 1/3, 2/3 and 1: tolerances between
+    "custom": (lambda: slippery(CUSTOM_LAKE), (0.0, 0.2, 0.5, 0.9)),
+    # 0.25 / 0.5 / 0.25: sums 0.25, 0.5, 0.75, 1 (exact in binary); 0.5 is one of them:
+    # an action whose hole probability equals the tolerance is not unsafe
+    "custom-0.5": (lambda: slippery(CUSTOM_LAKE, 0.5), (0.0, 0.3, 0.5, 0.6, 0.8)),
+}
+
+
+@pytest.mark.parametrize("lake", sorted(LAKES))
+def test_slippery_frozen_lake_probabilities_sum_every_unsafe_outcome(lake):
+    make, tolerances = LAKES[lake]
+    env = make()
+    counts = hole_outcomes(env)
+    assert (counts >= 2).any()  # the maps have actions with several hole outcomes
+    if lake != "4x4":
+        assert (counts == 3).any()
+    for tolerance in tolerances:
+        check_unsafe_probability(env, tolerance)
+
+
+def test_slippery_frozen_lake_pinned_pairs():
+    """Exact values of actions with two and three hole outcomes, tolerance between the
+    sums (with ``=`` instead of ``+=`` each would report one outcome's probability)."""
+    lake = slippery()  # SFFF / FHFH / FFFH / HFFG: cell 6 lies between holes 5 and 7
+    model = TransitionTableModel.from_env(lake, frozen_lake_holes(lake), tolerance=0.5)
+    assert model.unsafe_probability[6].round(12).tolist() == [
+        round(1 / 3, 12), round(2 / 3, 12), round(1 / 3, 12), round(2 / 3, 12)]
+    assert model.unsafe_actions([6]).tolist() == [False, True, False, True]
+    custom = slippery(CUSTOM_LAKE, 0.5)
+    model = TransitionTableModel.from_env(custom, frozen_lake_holes(custom), tolerance=0.5)
+    # from 12: up reaches 11, 7, 13 (all holes); left reaches 17, 11, 7; down 11, 17, 13
+    assert model.unsafe_probability[12].tolist() == [0.75, 0.5, 0.75, 1.0]
+    assert model.unsafe_actions([12]).tolist() == [True, False, True, True]
+    strict = TransitionTableModel.from_env(custom, frozen_lake_holes(custom), tolerance=0.9)
+    assert strict.unsafe_actions([12]).tolist() == [False, False, False, True]
+
+
+class LastOutcomeWins(TransitionTableModel):
+    """Planted defect: the probability of the unsafe outcomes assigned with ``=``
+    instead of accumulated with ``+=`` (the last unsafe outcome's probability wins)."""
+
+    def __init__(self, transitions, unsafe, *, tolerance=0.0):
+        super().__init__(transitions, unsafe, tolerance=tolerance)
+        probability = np.zeros((self.n_states, self.n_actions))
+        for s in range(self.n_states):
+            for a in range(self.n_actions):
+                for prob, next_state, reward, *_ in transitions[s][a]:
+                    if unsafe(s, a, int(next_state), float(reward)):
+                        probability[s, a] = float(prob)  # the defect: = for +=
+        self.unsafe_probability = probability
+        self.unsafe_table = probability > self.tolerance
+
+
+@pytest.mark.parametrize("lake", sorted(LAKES))
+def test_the_check_catches_overwriting_instead_of_accumulating(lake):
+    make, tolerances = LAKES[lake]
+    env = make()
+    for tolerance in tolerances:
+        with pytest.raises(AssertionError):
+            check_unsafe_probability(env, tolerance, LastOutcomeWins)
+    # what the defect does: down from 6 (2/3 into a hole) reported 1/3 and permitted
+    lake4 = slippery()
+    broken = LastOutcomeWins.from_env(lake4, frozen_lake_holes(lake4), tolerance=0.5)
+    assert broken.unsafe_probability[6, DOWN] == pytest.approx(1 / 3)
+    assert Shield(OraclePredictor(broken)).action_mask(6)[DOWN]

@@ -290,3 +290,47 @@ def test_passes_gymnasium_env_checker(shield):
 
     base = gym.make("CliffWalking-v1").unwrapped
     check_env(ShieldWrapper(base, shield, unsafe=cliff_fall), skip_render_check=True)
+
+
+# ---------------------------------------------------------------------- next-state costs
+@pytest.mark.parametrize("mode", list(AutoresetMode), ids=lambda m: m.name)
+def test_vector_next_state_predicate_costs_the_step_that_ends_the_episode(mode):
+    """Regression: a NEXT-STATE predicate (FrozenLake's holes) on the unsafe step that
+    ends the episode. Under SAME_STEP the returned observation is already the next
+    episode's start (not a hole): the predicate must see ``info["final_obs"]``. (A reward
+    predicate such as ``cliff_fall`` cannot show the difference: the reward is the
+    ended step's in every mode.)"""
+    from shieldkit.envs.transition_table import frozen_lake_holes
+
+    lake = gym.make("FrozenLake-v1", is_slippery=False)  # SFFF / FHFH / FFFH / HFFG
+    holes = frozen_lake_holes(lake)
+    permissive = oracle_shield(lake, holes, threshold=1.0)  # the fall happens
+    venv = gym.make_vec("FrozenLake-v1", num_envs=2, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": mode}, is_slippery=False)
+    env = VectorShieldWrapper(venv, permissive, unsafe=holes)
+    env.reset(seed=0)
+    lake_right, lake_down, lake_up = 2, 1, 3
+    _, _, _, _, info = env.step(np.array([lake_right, lake_down]))  # 0 -> 1, 0 -> 4
+    assert info["cost"].tolist() == [0.0, 0.0]
+    obs, _, terminated, _, info = env.step(np.array([lake_down, lake_up]))  # 1 -> hole 5
+    assert terminated.tolist() == [True, False]
+    assert info["shield"]["risk"][0, lake_down] == 1.0 and not info["shield"]["intervened"][0]
+    assert info["cost"].tolist() == [1.0, 0.0]
+    if mode == AutoresetMode.SAME_STEP:
+        assert obs.tolist() == [0, 0] and info["final_obs"][0] == 5
+    else:
+        assert obs.tolist() == [5, 0]
+    if mode == AutoresetMode.DISABLED:
+        env.reset(options={"reset_mask": np.array([True, False])})
+    _, _, _, _, info = env.step(np.array([lake_right, lake_right]))
+    assert info["cost"].tolist() == [0.0, 0.0]  # the reset step (NEXT_STEP) is no fall
+
+
+def test_vector_disabled_partial_reset_keeps_the_other_rows_masks():
+    env, _ = _vector(AutoresetMode.DISABLED, num_envs=2, env_id="shieldkit/CliffWalking-v0")
+    env.reset(seed=0)
+    env.step(np.array([UP, UP]))  # 36 -> 24: column 0, "left" unavailable
+    env.reset(options={"reset_mask": np.array([True, False])})  # row 0 only
+    assert env.action_masks()[1].tolist() == [True, True, True, False]
+    _, _, _, _, info = env.step(np.array([UP, LEFT]))
+    assert info["shield"]["executed"][1] != LEFT
