@@ -190,6 +190,12 @@ class Shield:
         risk, mask, _ = self._scorer.score(self._scorer.encode(observation))
         return risk, mask
 
+    def score(self, state: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Risk and permitted mask of ``state`` from one scoring (a failing predictor is
+        counted once): two arrays of shape (n_actions,), the mask a copy."""
+        risk, mask = self._score(state)
+        return risk, mask.copy()
+
     def risk(self, state: Any) -> np.ndarray:
         """Predicted P(unsafe) of every action in ``state``, shape (n_actions,) (NaN where
         the predictor failed; read-only when precomputed)."""

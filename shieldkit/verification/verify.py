@@ -45,6 +45,8 @@ def _action_masks(actions: Any, n_states: int, n_actions: int) -> Callable[[int]
     if callable(actions):
         return lambda i: np.asarray(actions(i), dtype=bool).reshape(n_actions)
     array = np.asarray(actions)
+    if array.size == 0 and array.ndim == 1:  # an empty list: nothing to check
+        array = array.astype(np.int64)
     if array.dtype == np.bool_ and array.shape == (n_states, n_actions):
         return lambda i: array[i]
     if array.ndim == 1 and array.dtype.kind in "iu":
@@ -97,7 +99,7 @@ def verify(shield: Shield, oracle: Any, states: Iterable[Any], *, actions: Any =
     n_pairs = n_unsafe = n_fp = n_fb = 0
     errors = []
     for i, state in enumerate(states):
-        permitted = shield.action_mask(state)
+        risk, permitted = shield.score(state)  # one scoring per state: one failure count
         unsafe = truth_of(state)
         if unsafe.shape != (n_actions,):
             raise InvalidInputError(f"the oracle returned a mask of shape {unsafe.shape} for "
@@ -110,7 +112,6 @@ def verify(shield: Shield, oracle: Any, states: Iterable[Any], *, actions: Any =
         n_fp += len(fp)
         n_fb += len(fb)
         if len(fp) or len(fb):
-            risk = shield.risk(state)
             errors.append(StateResult(
                 index=i, state=jsonable(state),
                 label=None if labels is None else jsonable(labels[i]),

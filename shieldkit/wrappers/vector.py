@@ -145,8 +145,9 @@ class VectorShieldWrapper(VectorWrapper):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | list[int] | None = None,
               options: dict[str, Any] | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
+        # Read before the call: Gymnasium's vector envs pop "reset_mask" from options.
         reset_mask = None if options is None else options.get("reset_mask")
+        obs, info = self.env.reset(seed=seed, options=options)
         if reset_mask is not None and self.autoreset_mode == AutoresetMode.DISABLED:
             rows = np.asarray(reset_mask, dtype=bool)
             self._autoreset[rows] = False
