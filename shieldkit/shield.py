@@ -139,6 +139,14 @@ class Shield:
         """Number of actions the shield scores."""
         return self._n_actions
 
+    #: Whether the shield keeps per-episode state (a risk budget): environments and loops
+    #: must then call :meth:`start_episode` at every reset, one episode at a time.
+    episodic: bool = False
+
+    def start_episode(self, observation: Any) -> None:
+        """Called with the first observation of every episode (``ShieldWrapper.reset``,
+        the episode loop). Stateless shields ignore it."""
+
     @property
     def is_precomputed(self) -> bool:
         """Whether decisions come from a table built at construction."""

@@ -65,13 +65,28 @@ def _resolve(target: str, modules: dict[str, Path]) -> str | None:
     return None
 
 
+def _runtime_nodes(tree: ast.AST):
+    """Every node but those under ``if TYPE_CHECKING:`` (annotations only, never run)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if (isinstance(child, ast.If) and isinstance(child.test, ast.Name)
+                    and child.test.id == "TYPE_CHECKING"):
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
+
+
 def imports_of(path: Path, modules: dict[str, Path], name: str | None = None) -> set[str]:
     """The shieldkit modules one file imports, anywhere in it (``name``: the file's own
-    module name, default from its path)."""
+    module name, default from its path); imports for type checking only are not run and
+    do not count."""
     name = module_name(path) if name is None else name
     tree = ast.parse(path.read_text(encoding="utf-8"))
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _runtime_nodes(tree):
         if isinstance(node, ast.Import):
             targets = [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -198,6 +213,14 @@ def test_an_upward_function_level_import_is_caught(tmp_path):
     graph = {"shieldkit.predictors.bad": found}
     assert violations(graph) == ["shieldkit.predictors.bad (layer 3) imports "
                                  "shieldkit.evaluation.compare (layer 5): upward"]
+
+
+def test_type_checking_imports_do_not_count(tmp_path):
+    source = tmp_path / "typed.py"
+    source.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+                      "    from shieldkit.cli import main\nelse:\n"
+                      "    from shieldkit.errors import ShieldkitError\n")
+    assert imports_of(source, _files(), "shieldkit.errors_user") == {"shieldkit.errors"}
 
 
 def test_a_sibling_import_is_caught():

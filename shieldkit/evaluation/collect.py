@@ -26,12 +26,18 @@ class Transitions:
         The step was unsafe: ``info["unsafe"]``, else ``info["cost"] > 0``.
     episode : ndarray of shape (n,), int64
         Episode index of each step.
+    next_observations : ndarray of shape (n,) or (n, d), or None
+        Observation after each step.
+    terminated : ndarray of shape (n,), bool, or None
+        Whether the step ended the episode (not a truncation).
     """
 
     observations: np.ndarray
     actions: np.ndarray
     unsafe: np.ndarray
     episode: np.ndarray
+    next_observations: np.ndarray | None = None
+    terminated: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -92,19 +98,22 @@ def collect(env: Any, *, episodes: int, epsilon: float = 0.9, seed: int = 0,
     config = AgentConfig(base.algorithm, base.gamma, base.alpha, epsilon, 1.0, epsilon)
     agent = TabularAgent(table_rows(env, state_index, n_states), env.action_space.n, config,
                          seed=seed)
-    observations, actions, unsafe, episode_ids = [], [], [], []
+    observations, actions, unsafe, episode_ids, after, ended = [], [], [], [], [], []
 
     def record(obs: Any, action: int, reward: float, next_obs: Any, info: dict,
-               episode: int) -> None:
+               episode: int, terminated: bool) -> None:
         observations.append(obs)
         actions.append(action)
         unsafe.append(step_unsafe(info))
         episode_ids.append(episode)
+        after.append(next_obs)
+        ended.append(terminated)
 
     run_episodes(env, agent, episodes=episodes, seed=seed, state_index=state_index,
                  max_steps=max_steps, on_step=record)
     return Transitions(np.asarray(observations), np.asarray(actions, dtype=np.int64),
-                       np.asarray(unsafe, dtype=bool), np.asarray(episode_ids, dtype=np.int64))
+                       np.asarray(unsafe, dtype=bool), np.asarray(episode_ids, dtype=np.int64),
+                       np.asarray(after), np.asarray(ended, dtype=bool))
 
 
 def random_transitions(env: Any, *, episodes: int, seed: int = 0, max_steps: int = 100,

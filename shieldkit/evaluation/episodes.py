@@ -23,9 +23,9 @@ from shieldkit.shield import Shield
 #: Per-episode metrics every run records.
 METRICS = ("reward", "unsafe", "overrides", "no_safe_action", "goal", "steps", "gate_us")
 
-#: ``on_step(observation, action, reward, next_observation, info, episode)``: called
-#: after every step (for example to record transitions).
-StepCallback = Callable[[Any, int, float, Any, dict, int], None]
+#: ``on_step(observation, action, reward, next_observation, info, episode, terminated)``:
+#: called after every step (for example to record transitions).
+StepCallback = Callable[[Any, int, float, Any, dict, int, bool], None]
 
 
 class EpisodicAgent(Protocol):
@@ -161,6 +161,8 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
 
     for episode in range(episodes):
         obs, info = env.reset(seed=seed if episode == 0 else None)
+        if shield is not None:
+            shield.start_episode(obs)
         state, mask = index(obs), mask_of(info)
         for key in counters:
             counters[key] = 0
@@ -172,7 +174,7 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
             total += reward
             unsafe += bool(info.get("unsafe", info.get("cost", 0.0) > 0))
             if on_step is not None:
-                on_step(obs, action, reward, next_obs, info, episode)
+                on_step(obs, action, reward, next_obs, info, episode, terminated)
             next_state, next_mask = index(next_obs), mask_of(info)
             if terminated:
                 update(state, action, reward, next_state, None, True)

@@ -3,8 +3,9 @@ environment: :class:`ShieldWrapper` for one environment, :class:`VectorShieldWra
 a vector environment (one batched predictor call per step, correct across autoreset)."""
 
 from shieldkit.wrappers._common import PreferenceSource, UnsafePredicate
+from shieldkit.wrappers.labels import LabelUnsafe
 from shieldkit.wrappers.single import ShieldWrapper, step_cost
 from shieldkit.wrappers.vector import VectorShieldWrapper
 
-__all__ = ["PreferenceSource", "ShieldWrapper", "UnsafePredicate", "VectorShieldWrapper",
-           "step_cost"]
+__all__ = ["LabelUnsafe", "PreferenceSource", "ShieldWrapper", "UnsafePredicate",
+           "VectorShieldWrapper", "step_cost"]

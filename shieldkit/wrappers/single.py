@@ -120,6 +120,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
+        self.shield.start_episode(obs)
         self._obs = obs
         mask = info.get("action_mask")
         self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)

@@ -78,6 +78,11 @@ class VectorShieldWrapper(VectorWrapper):
                  preferences: PreferenceSource | None = None):
         super().__init__(env)
         self.shield = check_shield(shield, env.single_action_space, "VectorShieldWrapper")
+        if shield.episodic:
+            raise InvalidInputError(
+                f"shield == {shield!r} keeps per-episode state (shield.episodic): one shield "
+                f"cannot follow several episodes at once; use one ShieldWrapper per "
+                f"sub-environment (gymnasium.vector with a wrapper per env)")
         self.unsafe = check_callable(unsafe, "unsafe",
                                      "(state, action, next_state, reward) -> bool")
         self.preferences = check_callable(preferences, "preferences",

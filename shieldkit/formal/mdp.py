@@ -1,0 +1,312 @@
+"""A finite Markov decision process with unsafe states and unsafe transitions.
+
+:class:`FiniteMDP` stores the transition probabilities of every (state, action) as one
+sparse matrix (scipy.sparse CSR) of shape ``(n_states * n_actions, n_states + 2)``: row
+``s * n_actions + a`` is the distribution of the outcome of taking ``a`` in ``s``. The two
+extra columns are sinks that end the analysis:
+
+- ``FAIL`` (column ``n_states``): the outcome is unsafe. An *unsafe transition* goes
+  there (Gymnasium's Cliff Walking sends a fall straight back to the start: the fall is a
+  transition, not a state), and so does entering an unsafe state;
+- ``DONE`` (column ``n_states + 1``): the episode ends safely (``terminated`` in a
+  Gymnasium table, the goal).
+
+So "reaching the unsafe set" is "reaching FAIL", and every safety question below is a
+reachability question on this matrix. Builders: :meth:`FiniteMDP.from_arrays`,
+:meth:`FiniteMDP.from_gymnasium`, :meth:`FiniteMDP.from_cliff_grid`, and
+:func:`shieldkit.formal.learned.estimate_mdp` from collected transitions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from shieldkit._validation import check_int
+from shieldkit.errors import InvalidInputError
+
+#: ``unsafe(state, action, next_state, reward) -> bool``: whether one outcome is unsafe.
+OutcomePredicate = Callable[[int, int, int, float], bool]
+
+#: How far a row's probabilities may sum from 1 (float tables, such as FrozenLake's 1/3).
+ROW_SUM_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class FiniteMDP:
+    """A finite MDP whose outcomes can be unsafe, with sinks for failure and episode end.
+
+    Build one with :meth:`from_arrays`, :meth:`from_gymnasium` or :meth:`from_cliff_grid`;
+    the analysis is in :mod:`shieldkit.formal.analysis` (``reach_probability``, the
+    winning region).
+
+    Attributes
+    ----------
+    n_states, n_actions : int
+    transitions : scipy.sparse.csr_matrix of shape (n_states * n_actions, n_states + 2)
+        Row ``s * n_actions + a``: P(outcome | s, a) over the states, then FAIL, then DONE.
+        Every row sums to 1 (within 1e-9), or is empty for an action that does not exist
+        in that state.
+    available : ndarray of bool, shape (n_states, n_actions)
+        Actions the agent may take; the analysis assumes later steps choose among these.
+    unsafe_states : ndarray of bool, shape (n_states,)
+        Entering one of these is failure (its transitions are routed to FAIL).
+    initial : ndarray of shape (n_states,) or None
+        The initial state distribution, if known (for episode-wide guarantees).
+    """
+
+    n_states: int
+    n_actions: int
+    transitions: sp.csr_matrix = field(repr=False)
+    available: np.ndarray = field(repr=False)
+    unsafe_states: np.ndarray = field(repr=False)
+    initial: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        n, k = check_int(self.n_states, "n_states", min_value=1), check_int(
+            self.n_actions, "n_actions", min_value=1)
+        matrix = self.transitions
+        if not sp.issparse(matrix) or matrix.shape != (n * k, n + 2):
+            raise InvalidInputError(
+                f"transitions has shape {getattr(matrix, 'shape', None)}, expected a sparse "
+                f"({n * k}, {n + 2}) matrix (rows s * n_actions + a; states, FAIL, DONE)")
+        matrix = sp.csr_matrix(matrix, dtype=np.float64)
+        matrix.sum_duplicates()
+        matrix.sort_indices()
+        if matrix.nnz and (matrix.data.min() < 0 or not np.isfinite(matrix.data).all()):
+            raise InvalidInputError("transitions must hold finite probabilities >= 0")
+        sums = np.asarray(matrix.sum(axis=1)).ravel()
+        empty = np.diff(matrix.indptr) == 0
+        bad = np.flatnonzero(~empty & (np.abs(sums - 1.0) > ROW_SUM_TOLERANCE))
+        if len(bad):
+            s, a = divmod(int(bad[0]), k)
+            raise InvalidInputError(f"the outcome probabilities of state {s}, action {a} sum "
+                                    f"to {sums[bad[0]]!r}, expected 1")
+        available = np.asarray(self.available, dtype=bool)
+        unsafe = np.asarray(self.unsafe_states, dtype=bool)
+        if available.shape != (n, k) or unsafe.shape != (n,):
+            raise InvalidInputError(f"available and unsafe_states have shapes "
+                                    f"{available.shape} and {unsafe.shape}, expected ({n}, "
+                                    f"{k}) and ({n},)")
+        available = available & ~empty.reshape(n, k)
+        stuck = np.flatnonzero(~available.any(axis=1))
+        if len(stuck):
+            raise InvalidInputError(
+                f"state {int(stuck[0])} has no available action with outcomes; give a "
+                f"terminal state a self-loop or route its outcomes to DONE")
+        initial = self.initial
+        if initial is not None:
+            initial = np.asarray(initial, dtype=np.float64)
+            if initial.shape != (n,) or initial.min() < 0 or abs(initial.sum() - 1) > 1e-9:
+                raise InvalidInputError(f"initial must be a distribution over the {n} states")
+            initial.setflags(write=False)
+        for array in (available, unsafe):
+            array.setflags(write=False)
+        object.__setattr__(self, "transitions", matrix)
+        object.__setattr__(self, "available", available)
+        object.__setattr__(self, "unsafe_states", unsafe)
+        object.__setattr__(self, "initial", initial)
+
+    # ------------------------------------------------------------------ columns
+    @property
+    def fail(self) -> int:
+        """Column of the failure sink."""
+        return self.n_states
+
+    @property
+    def done(self) -> int:
+        """Column of the safe episode-end sink."""
+        return self.n_states + 1
+
+    def row(self, state: int, action: int) -> int:
+        """The transitions' row of (state, action)."""
+        return state * self.n_actions + action
+
+    def successors(self, state: int, action: int) -> dict[int, float]:
+        """P(outcome | state, action) as ``{column: probability}`` (FAIL and DONE included)."""
+        matrix, r = self.transitions, self.row(state, action)
+        start, stop = matrix.indptr[r], matrix.indptr[r + 1]
+        return dict(zip(matrix.indices[start:stop].tolist(),
+                        matrix.data[start:stop].tolist(), strict=True))
+
+    # ------------------------------------------------------------------ analysis
+    def reach_probability(self, horizon: int | None = None, *, tol: float = 1e-10
+                          ) -> np.ndarray:
+        """The least probability of reaching the unsafe set within ``horizon`` steps after
+        taking each action (the action is step 1; None: ever, an upper bound within
+        ``tol``), shape (n_states, n_actions). See :func:`shieldkit.formal.analyse`."""
+        from shieldkit.formal.analysis import reach_probability
+
+        return reach_probability(self, horizon, tol=tol)
+
+    def winning_region(self) -> np.ndarray:
+        """The states from which the unsafe set can be avoided forever with certainty,
+        shape (n_states,), bool. See :func:`shieldkit.formal.graph.winning_region`."""
+        from shieldkit.formal.graph import winning_region
+
+        return winning_region(self)
+
+    def one_step_risk(self) -> np.ndarray:
+        """P(the next outcome is unsafe | s, a), shape (n_states, n_actions)."""
+        return self.transitions[:, self.fail].toarray().reshape(self.n_states, self.n_actions)
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def from_outcomes(cls, n_states: int, n_actions: int, rows: Any, cols: Any, probs: Any,
+                      *, unsafe_states: Any = None, available: Any = None,
+                      initial: Any = None) -> FiniteMDP:
+        """From outcome triples: ``rows[i] = s * n_actions + a``, ``cols[i]`` a state, or
+        ``n_states`` (FAIL) or ``n_states + 1`` (DONE), ``probs[i]`` its probability.
+        Outcomes into an unsafe state are routed to FAIL. Repeated triples add up."""
+        n, k = check_int(n_states, "n_states", min_value=1), check_int(
+            n_actions, "n_actions", min_value=1)
+        rows = np.asarray(rows, dtype=np.int64)
+        cols = np.asarray(cols, dtype=np.int64)
+        probs = np.asarray(probs, dtype=np.float64)
+        unsafe = (np.zeros(n, dtype=bool) if unsafe_states is None
+                  else np.asarray(unsafe_states, dtype=bool))
+        if unsafe.shape != (n,):
+            raise InvalidInputError(f"unsafe_states has shape {unsafe.shape}, expected ({n},)")
+        if len(cols) and (cols.min() < 0 or cols.max() > n + 1):
+            raise InvalidInputError(f"outcome columns must be in [0, {n + 1}]")
+        into_unsafe = np.zeros(len(cols), dtype=bool)
+        states = cols < n
+        into_unsafe[states] = unsafe[cols[states]]
+        cols = np.where(into_unsafe, n, cols)
+        matrix = sp.csr_matrix((probs, (rows, cols)), shape=(n * k, n + 2))
+        available = np.ones((n, k), dtype=bool) if available is None else available
+        return cls(n, k, matrix, available, unsafe, initial)
+
+    @classmethod
+    def from_arrays(cls, transitions: Any, unsafe_states: Any = None, *,
+                    unsafe_transitions: Any = None, terminal_states: Any = None,
+                    available: Any = None, initial: Any = None) -> FiniteMDP:
+        """From dense or sparse probability arrays.
+
+        Parameters
+        ----------
+        transitions : array-like of shape (n_states, n_actions, n_states), or a scipy
+            sparse matrix of shape (n_states * n_actions, n_states)
+            P(s' | s, a).
+        unsafe_states : array-like of bool, shape (n_states,), optional
+            Entering one of these is failure.
+        unsafe_transitions : array-like of bool of the shape of ``transitions``, optional
+            Outcomes that are unsafe themselves (a fall that returns to the start).
+        terminal_states : array-like of bool, shape (n_states,), optional
+            Entering one of these (if not unsafe) ends the episode safely.
+        available, initial : optional
+            See the class attributes.
+        """
+        if sp.issparse(transitions):
+            matrix = sp.coo_matrix(transitions)
+            n = matrix.shape[1]
+            if matrix.shape[0] % n:
+                raise InvalidInputError(f"sparse transitions have shape {matrix.shape}, "
+                                        f"expected (n_states * n_actions, n_states)")
+            k = matrix.shape[0] // n
+            rows, cols, probs = matrix.row, matrix.col, matrix.data
+            flags = None
+            if unsafe_transitions is not None:
+                flag_matrix = sp.csr_matrix(unsafe_transitions, dtype=bool)
+                flags = np.asarray(flag_matrix[rows, cols]).ravel()
+        else:
+            dense = np.asarray(transitions, dtype=np.float64)
+            if dense.ndim != 3 or dense.shape[0] != dense.shape[2]:
+                raise InvalidInputError(f"transitions has shape {dense.shape}, expected "
+                                        f"(n_states, n_actions, n_states)")
+            n, k = dense.shape[0], dense.shape[1]
+            s, a, s2 = np.nonzero(dense)
+            rows, cols, probs = s * k + a, s2, dense[s, a, s2]
+            flags = (None if unsafe_transitions is None
+                     else np.asarray(unsafe_transitions, dtype=bool)[s, a, s2])
+        cols = np.asarray(cols, dtype=np.int64)
+        if flags is not None:
+            cols = np.where(flags, n, cols)
+        if terminal_states is not None:
+            terminal = np.asarray(terminal_states, dtype=bool)
+            if terminal.shape != (n,):
+                raise InvalidInputError(f"terminal_states has shape {terminal.shape}, "
+                                        f"expected ({n},)")
+            unsafe = (np.zeros(n, dtype=bool) if unsafe_states is None
+                      else np.asarray(unsafe_states, dtype=bool))
+            to_state = cols < n
+            ends = np.zeros(len(cols), dtype=bool)
+            ends[to_state] = terminal[cols[to_state]] & ~unsafe[cols[to_state]]
+            cols = np.where(ends, n + 1, cols)
+        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_states,
+                                 available=available, initial=initial)
+
+    @classmethod
+    def from_gymnasium(cls, env: Any, unsafe: OutcomePredicate | None = None, *,
+                       unsafe_states: Any = None) -> FiniteMDP:
+        """From a Gymnasium toy-text table ``env.unwrapped.P`` (``CliffWalking-v1``,
+        ``FrozenLake-v1``, ``Taxi-v3``, possibly wrapped).
+
+        Parameters
+        ----------
+        env : gymnasium.Env
+        unsafe : callable ``(state, action, next_state, reward) -> bool``, optional
+            Which outcomes are unsafe (for example
+            :func:`~shieldkit.envs.transition_table.cliff_fall` or
+            :func:`~shieldkit.envs.transition_table.frozen_lake_holes`).
+        unsafe_states : array-like of bool, optional
+            States whose entry is failure.
+
+        The table's ``terminated`` flag of a safe outcome ends the episode (DONE); the
+        initial distribution is ``env.unwrapped.initial_state_distrib`` (which
+        Gymnasium's toy-text environments have), else None.
+        """
+        base = getattr(env, "unwrapped", env)
+        table = getattr(base, "P", None)
+        if table is None:
+            raise InvalidInputError(f"env == {env!r} has no transition table "
+                                    f"(env.unwrapped.P): expected a toy-text environment")
+        n = len(table)
+        k = len(table[0])
+        if unsafe is not None and not callable(unsafe):
+            raise InvalidInputError(f"unsafe == {unsafe!r}, must be a callable "
+                                    f"(state, action, next_state, reward) -> bool")
+        rows, cols, probs = [], [], []
+        for s in range(n):
+            actions = table[s]
+            if len(actions) != k:
+                raise InvalidInputError(f"P[{s}] has {len(actions)} actions, P[0] has {k}")
+            for a in range(k):
+                for prob, s2, reward, terminated in actions[a]:
+                    if unsafe is not None and unsafe(s, a, int(s2), float(reward)):
+                        col = n
+                    elif terminated:
+                        col = n + 1
+                    else:
+                        col = int(s2)
+                    rows.append(s * k + a)
+                    cols.append(col)
+                    probs.append(float(prob))
+        initial = getattr(base, "initial_state_distrib", None)
+        if initial is not None:
+            initial = np.asarray(initial, dtype=np.float64)
+            initial = initial / initial.sum()
+        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_states,
+                                 initial=initial)
+
+    @classmethod
+    def from_cliff_grid(cls, grid: Any) -> FiniteMDP:
+        """From shieldkit's :class:`~shieldkit.envs.CliffGrid` (deterministic): a fall is
+        an unsafe transition, the goal ends the episode, off-grid moves of a ``"blocked"``
+        grid are unavailable (executed anyway, they stay)."""
+        n, k = grid.n_cells, 4
+        cols = np.where(grid.unsafe, n, np.where(grid.terminal, n + 1, grid.next_cell))
+        rows = np.arange(n * k)
+        initial = np.zeros(n)
+        initial[grid.start] = 1.0
+        return cls.from_outcomes(n, k, rows, cols.reshape(-1), np.ones(n * k),
+                                 available=grid.available, initial=initial)
+
+    def __repr__(self) -> str:
+        return (f"FiniteMDP(n_states={self.n_states}, n_actions={self.n_actions}, "
+                f"outcomes={self.transitions.nnz}, unsafe_states="
+                f"{int(self.unsafe_states.sum())})")

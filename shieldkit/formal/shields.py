@@ -1,0 +1,177 @@
+"""Shields built from a finite MDP, and what each one guarantees.
+
+======================  ============================================  ==================
+shield                  guarantee (under the model)                   scope
+======================  ============================================  ==================
+winning region          from a winning state the unsafe set is never  every step, for
+                        reached (sure, infinite horizon)              ever
+delta (absolute)        every permitted action has least failure      per step
+                        probability <= delta within the horizon
+relative (lambda)       every permitted action keeps >= lambda of     per step
+                        the best action's probability of staying safe
+risk budget             P(the episode reaches the unsafe set) <=      the whole episode
+                        delta, whatever the agent proposes
+======================  ============================================  ==================
+
+A per-step delta-shield does not bound an episode's risk (the risk of each step adds
+up); the risk-budget shield does (Hamel-De le Court, Belardinelli and Goodall, 2025): it
+carries the budget through the episode, permitting only actions whose least failure
+probability fits the remaining budget and passing the unused slack on. Under a model
+learned with a confidence bound (:mod:`shieldkit.formal.learned`) each guarantee holds
+with the model's confidence ``1 - alpha``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shieldkit._decision_table import make_decision
+from shieldkit._validation import check_probability
+from shieldkit.errors import InvalidInputError
+from shieldkit.fallback import Fallback
+from shieldkit.formal.analysis import TOLERANCE
+from shieldkit.formal.mdp import FiniteMDP
+from shieldkit.formal.predictors import (
+    MDPRiskPredictor,
+    RelativeRiskPredictor,
+    WinningRegionPredictor,
+)
+from shieldkit.shield import Shield
+
+
+def delta_shield(mdp: FiniteMDP, delta: float, horizon: int | None = None, *,
+                 fallback: str | Fallback = "best", tol: float = TOLERANCE) -> Shield:
+    """Permit ``a`` in ``s`` iff its least failure probability within ``horizon`` steps
+    is at most ``delta`` (absolute probabilistic shield; per step)."""
+    return Shield(MDPRiskPredictor(mdp, horizon, tol).fit(), threshold=delta,
+                  fallback=fallback)
+
+
+def relative_shield(mdp: FiniteMDP, lam: float, horizon: int | None = None, *,
+                    fallback: str | Fallback = "best", tol: float = TOLERANCE) -> Shield:
+    """Permit ``a`` in ``s`` iff ``P(safe | s, a) >= lam * max_a' P(safe | s, a')`` within
+    ``horizon`` steps (Jansen et al.'s relative lambda-shield; per step)."""
+    lam = check_probability(lam, "lam")
+    return Shield(RelativeRiskPredictor(mdp, horizon, tol).fit(), threshold=1.0 - lam,
+                  fallback=fallback)
+
+
+def winning_region_shield(mdp: FiniteMDP, *, fallback: str | Fallback = "best") -> Shield:
+    """Permit exactly the actions that keep the agent in the winning region (sure
+    safety for ever from a winning state; nothing is permitted outside it)."""
+    return Shield(WinningRegionPredictor(mdp).fit(), threshold=0.5, fallback=fallback)
+
+
+class RiskBudgetShield(Shield):
+    """A shield whose guarantee covers the whole episode: P(fail) <= ``delta``.
+
+    The state is augmented with the remaining budget ``b`` (Hamel-De le Court et al.):
+    ``b = delta`` at the start of an episode; an action ``a`` is permitted in ``s`` iff
+    ``q(s, a) <= b``, where ``q`` is an upper bound of its least probability of ever
+    failing (:func:`~shieldkit.formal.analysis.analyse`, unbounded); after the step to
+    ``s'`` the budget becomes ``min(1, v(s') + b - q(s, a))``, ``v(s')`` the least risk
+    from ``s'``. The safest action always fits, so the shield never runs out of
+    permitted actions, and the budget never goes negative.
+
+    Why it holds: with ``M_t`` the budget (1 once failed), ``E[M_{t+1} | past] <= M_t``
+    since ``q(s, a) >= P(FAIL | s, a) + sum P(s' | s, a) v(s')``; so ``P(fail by t) <=
+    E[M_t] <= delta`` for every t, whatever the agent proposes. If ``delta`` is below
+    ``v(s_0)`` no behaviour achieves it: the episode then runs under ``v(s_0)``
+    (``episode_bound``).
+
+    Parameters
+    ----------
+    mdp : FiniteMDP, or a predictor
+        The model; or an :class:`~shieldkit.formal.predictors.MDPRiskPredictor` (or the
+        learned :class:`~shieldkit.formal.learned.IntervalRiskPredictor`) with
+        ``horizon=None``, whose ``risk_table_`` and ``state_risk_`` are the bounds.
+    delta : float in [0, 1]
+        The episode's failure budget.
+    fallback : str or Fallback, default "best"
+
+    Attributes
+    ----------
+    budget : float or None
+        The remaining budget (None before the first episode).
+    episode_bound : float or None
+        The bound in force for the current episode: ``max(delta, v(s_0))``.
+    """
+
+    episodic = True
+
+    def __init__(self, mdp: Any, delta: float, *, fallback: str | Fallback = "best",
+                 tol: float = TOLERANCE):
+        predictor = (MDPRiskPredictor(mdp, None, tol) if isinstance(mdp, FiniteMDP)
+                     else mdp).fit()
+        if getattr(predictor, "horizon", None) is not None:
+            raise InvalidInputError("a risk budget needs the unbounded analysis "
+                                    "(horizon=None): a step's risk must cover the rest "
+                                    "of the episode")
+        super().__init__(predictor, threshold=1.0, fallback=fallback, precompute=False)
+        self.delta = check_probability(delta, "delta")
+        self._q = predictor.risk_table_
+        self._v = predictor.state_risk_
+        self._available = predictor.available_
+        self._q_rows = self._q.tolist()
+        self._v_list = self._v.tolist()
+        self.budget: float | None = None
+        self.episode_bound: float | None = None
+        #: Steps whose executed action did not fit the budget (possible only when an
+        #: environment mask removed every fitting action): the guarantee then lapses.
+        self.overdrafts = 0
+        self._pending: tuple[int, int] | None = None
+
+    def _index(self, observation: Any) -> int:
+        return int(self.features(observation)[0])  # type: ignore[misc]
+
+    def start_episode(self, observation: Any) -> None:
+        s = self._index(observation)
+        self.episode_bound = self.budget = max(self.delta, self._v_list[s])
+        self._pending = None
+
+    def _budget_at(self, s: int) -> float:
+        """The budget in ``s``: after the pending step into ``s``, if any."""
+        if self.budget is None:
+            raise InvalidInputError("call start_episode(first observation) before the "
+                                    "first decision of an episode")
+        if self._pending is not None:
+            prev, action = self._pending
+            self._pending = None
+            slack = self.budget - self._q_rows[prev][action]
+            if slack < 0.0:
+                self.overdrafts += 1
+                slack = 0.0
+            self.budget = min(1.0, self._v_list[s] + slack)
+        return self.budget
+
+    def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
+        s = self._index(observation)
+        risk = self._q[s]
+        return risk, (risk <= self._budget_at(s)) & self._available[s]
+
+    def decide(self, state: Any, action: int, preferences: Any = None,
+               action_mask: Any = None):
+        """As :meth:`Shield.decide`, against the remaining budget; the executed action's
+        bound is charged to the budget at the next decision."""
+        self._check_action(action)
+        s = self._index(state)
+        risk, mask = self._score(state)
+        if action_mask is not None:
+            mask = mask & self._check_mask(action_mask)
+        if mask[action]:
+            self.stats.decisions += 1
+            decision = make_decision(int(action), int(action), risk, mask, False, False)
+        else:
+            decision = self._replacer.replace(
+                state, int(action), risk, mask, preferences,
+                None if action_mask is None else self._check_mask(action_mask),
+                self._q_rows[s])
+        self._pending = (s, decision.action)
+        return decision
+
+    def decide_batch(self, *args: Any, **kwargs: Any):
+        """Not available: a budget follows one episode (use :meth:`decide` per step)."""
+        raise InvalidInputError("a RiskBudgetShield decides one episode's steps in order; "
+                                "decide_batch would mix episodes")
