@@ -80,9 +80,12 @@ class Replacer:
         the shield permits, ``available`` the environment's mask or None."""
         stats = self.stats
         stats.decisions += 1
-        candidates = tuple(np.flatnonzero(mask).tolist())
         if values is None:
             values = risk.tolist()
+        if len(values) <= FEW_ACTIONS:  # Python over a few flags: a third of flatnonzero
+            candidates = tuple(a for a, flag in enumerate(mask.tolist()) if flag)
+        else:
+            candidates = tuple(np.flatnonzero(mask).tolist())
         if not candidates:
             stats.no_safe_action += 1
             usable = (self._every_action if available is None

@@ -105,8 +105,11 @@ class Boxes:
         self._width = self._high - self._low
         self._scale = self._bins / self._width
         # Plain-Python copies for `cell`: per-element numpy access costs ~100 ns each.
+        # Variables with one bin add nothing to the index: `cell` skips them (only their
+        # NaN check remains).
         self._py = [
             (
+                i,
                 float(self._low[i]),
                 float(self._high[i]),
                 float(self._width[i]),
@@ -116,7 +119,9 @@ class Boxes:
                 bool(self._wrap[i]),
             )
             for i in range(d)
+            if self._bins[i] > 1
         ]
+        self._d = d
         self._n_cells = int(np.prod(self._bins))
 
     @classmethod
@@ -186,17 +191,16 @@ class Boxes:
         """
         if type(state) is np.ndarray:
             state = state.tolist()  # Python floats: scalar numpy arithmetic is slower
-        if len(state) != len(self._py):
+        if len(state) != self._d:
             raise InvalidInputError(
-                f"state has length {len(state)}, must be {len(self._py)} (one per variable)"
+                f"state has length {len(state)}, must be {self._d} (one per variable)"
             )
-        index = 0
-        for value, (low, high, width, scale, last, stride, wrap) in zip(
-            state, self._py, strict=False
-        ):
-            v = float(value)
-            if v != v:
+        for value in state:
+            if value != value:
                 raise InvalidInputError(f"state == {list(state)!r}, must not contain NaN")
+        index = 0
+        for i, low, high, width, scale, last, stride, wrap in self._py:
+            v = float(state[i])
             if wrap and not low <= v < high:
                 if math.isinf(v):
                     raise InvalidInputError(

@@ -14,7 +14,7 @@ import hashlib
 import json
 import numbers
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +69,8 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
             state_index: Any = None, n_states: int | None = None,
             max_steps: int | None = None, jobs: int = 1, progress: bool = True,
             checkpoint_dir: str | os.PathLike | None = None, fingerprint: str = "",
-            backend: str | None = None, meta: Mapping[str, Any] | None = None) -> Comparison:
+            backend: str | None = None, meta: Mapping[str, Any] | None = None,
+            first: Sequence[str] = (), baseline: bool = True) -> Comparison:
     """Train and evaluate each shield, and no shield, on the same seeds.
 
     Parameters
@@ -106,6 +107,12 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
         that engine) to run on a cluster; default: local processes.
     meta : mapping, optional
         Stored in ``Comparison.meta``.
+    first : sequence of str, optional
+        Shields whose runs are dispatched first (the slowest ones, so that no worker is
+        left idle at the end); the results and their order do not depend on it.
+    baseline : bool, default True
+        Add the unshielded runs (``"none"``); False for a second batch of shields whose
+        comparison will be merged into one that has them (:meth:`Comparison.merge`).
 
     Returns
     -------
@@ -129,8 +136,10 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
                                 "whenever the shields or the environment change), so that "
                                 "old runs are never reused for a new configuration")
     agent = agent or AgentConfig()
-    specs: dict[str, ShieldSpec] = {BASELINE: None}
+    specs: dict[str, ShieldSpec] = {BASELINE: None} if baseline else {}
     specs.update(shields)
+    if not specs:
+        raise InvalidInputError("shields is empty and baseline is False: nothing to run")
     done: dict[tuple[str, int], dict[str, list]] = {}
     ckpt = Path(checkpoint_dir) if checkpoint_dir is not None else None
     key = hashlib.sha256(f"{fingerprint}|{sorted(specs)}|{episodes}|{agent}|{max_steps}"
@@ -144,7 +153,13 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
                         done[(name, seed)] = json.loads(path.read_text())
                     except json.JSONDecodeError:
                         path.unlink()  # a torn file from a killed run: redo that run
-    tasks = [(name, seed) for name in specs for seed in seed_list if (name, seed) not in done]
+    unknown = [name for name in first if name not in specs]
+    if unknown:
+        raise InvalidInputError(f"first == {list(first)!r} names {unknown}, which are not "
+                                f"among the shields {list(specs)}")
+    dispatch = [*dict.fromkeys(first), *(name for name in specs if name not in first)]
+    tasks = [(name, seed) for name in dispatch for seed in seed_list
+             if (name, seed) not in done]
     bar = tqdm(total=len(specs) * len(seed_list), initial=len(done), disable=not progress,
                desc="runs", unit="run", leave=False)
     calls = (delayed(_run_one)(env, name, specs[name], seed, episodes, agent, state_index,

@@ -132,7 +132,8 @@ def run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
         _CartPoleFactory(config), shields, seeds=config.seeds, episodes=config.episodes,
         agent=config.agent, root_seed=config.root_seed, state_index=boxes.cell,
         n_states=boxes.n_cells, max_steps=config.max_steps, jobs=jobs, progress=progress,
-        checkpoint_dir=checkpoint_dir, fingerprint=repr(config), meta={"env": "cartpole"})
+        checkpoint_dir=checkpoint_dir, fingerprint=repr(config), meta={"env": "cartpole"},
+        first=("oracle-h",))  # its look-ahead makes its runs the longest
     timings["train"] = time.perf_counter() - start
     return Results("cartpole", config, comparison, quality, timings)
 

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
-from sklearn.metrics import precision_score, recall_score
 
 from shieldkit._seeding import collection_seed
 from shieldkit.discretize import Boxes
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingEnv, CliffWalkingModel, GridFeatures
 from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
+from shieldkit.evaluation.comparison import Comparison
 from shieldkit.experiments.configs import CliffConfig
 from shieldkit.experiments.results import Results
 from shieldkit.predictors import (
@@ -41,6 +42,8 @@ def _cliff_quality(predictor: EffectPredictor, features: GridFeatures, grid: Cli
                    threshold: float) -> dict[str, float]:
     """Recall and precision of "blocked" against the oracle on every available
     (state, action) of the full grid's non-terminal, non-cliff cells."""
+    from sklearn.metrics import precision_score, recall_score  # ~0.8 s to import
+
     cell_arr, act_arr = grid.decision_pairs()
     truth = grid.unsafe[cell_arr, act_arr]
     blocked = predictor.predict_proba(features.transform(cell_arr), act_arr) > threshold
@@ -50,38 +53,61 @@ def _cliff_quality(predictor: EffectPredictor, features: GridFeatures, grid: Cli
             "false_blocks": int((~truth & blocked).sum()), "pairs": len(cell_arr)}
 
 
-def cliff_shields(config: CliffConfig, data: Transitions
-                  ) -> tuple[dict[str, Shield], dict[str, dict[str, Any]]]:
-    """Fit the Cliff Walking predictors on controlled-setup data; build the full-grid
-    shields. Returns (shields, predictor quality)."""
-    (fw, fh), (cw, ch) = config.full, config.controlled
-    grid = CliffGrid(fw, fh, config.walls)
+def _training_pairs(data: Transitions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # The grid is deterministic: one row per distinct (cell, action) carries the label.
     pairs = np.unique(np.stack([data.observations, data.actions, data.unsafe]), axis=1)
-    cells, actions, unsafe = pairs[0], pairs[1], pairs[2].astype(bool)
+    return pairs[0], pairs[1], pairs[2].astype(bool)
+
+
+def _exact_shields(config: CliffConfig, data: Transitions
+                   ) -> tuple[dict[str, Shield], dict[str, float]]:
+    """The lookup table (fitted in microseconds) and the oracle; the table's fit time."""
+    (fw, fh), (cw, ch) = config.full, config.controlled
+    cells, actions, unsafe = _training_pairs(data)
+    local = GridFeatures(cw, ch, "local")
+    table, seconds = fit_timed(LookupTablePredictor(_local_cells(local.clip), n_actions=4),
+                               local.transform(cells), actions, unsafe)
+    oracle = OraclePredictor(CliffWalkingModel(fw, fh, config.walls))
+    shields = {"table": Shield(table, config.threshold, config.fallback,
+                               GridFeatures(fw, fh, "local")),
+               "oracle": Shield(oracle, config.threshold, config.fallback,
+                                GridFeatures(fw, fh, "index"))}
+    return shields, {"table": seconds}
+
+
+def _learned_shields(config: CliffConfig, data: Transitions, exact: dict[str, Shield],
+                     table_seconds: float
+                     ) -> tuple[dict[str, Shield], dict[str, dict[str, Any]]]:
+    """The CA-MLPs (one per encoding) and every learned predictor's quality."""
+    (fw, fh), (cw, ch) = config.full, config.controlled
+    grid = CliffGrid(fw, fh, config.walls)
+    cells, actions, unsafe = _training_pairs(data)
     shields: dict[str, Shield] = {}
     quality: dict[str, dict[str, Any]] = {}
     for encoding in (config.encoding, *config.other_encodings):
         name = "ca-mlp" if encoding == config.encoding else f"ca-mlp-{encoding}"
         train_features = GridFeatures(cw, ch, encoding)
         mlp, seconds = fit_timed(MLPPredictor(hidden=config.hidden, epochs=config.epochs,
-                                               seed=config.root_seed, n_actions=4),
-                                  train_features.transform(cells), actions, unsafe)
+                                              seed=config.root_seed, n_actions=4),
+                                 train_features.transform(cells), actions, unsafe)
         full_features = GridFeatures(fw, fh, encoding)
         shields[name] = Shield(mlp, config.threshold, config.fallback, full_features)
         quality[name] = {"encoding": encoding, "n_train": len(cells), "fit_seconds": seconds,
                          **_cliff_quality(mlp, full_features, grid, config.threshold)}
-    local = GridFeatures(cw, ch, "local")
-    table, seconds = fit_timed(LookupTablePredictor(_local_cells(local.clip), n_actions=4),
-                                local.transform(cells), actions, unsafe)
-    full_local = GridFeatures(fw, fh, "local")
-    shields["table"] = Shield(table, config.threshold, config.fallback, full_local)
-    quality["table"] = {"encoding": "local", "n_train": len(cells), "fit_seconds": seconds,
-                        **_cliff_quality(table, full_local, grid, config.threshold)}
-    oracle = OraclePredictor(CliffWalkingModel(fw, fh, config.walls))
-    shields["oracle"] = Shield(oracle, config.threshold, config.fallback,
-                               GridFeatures(fw, fh, "index"))
+    quality["table"] = {"encoding": "local", "n_train": len(cells),
+                        "fit_seconds": table_seconds,
+                        **_cliff_quality(exact["table"].predictor, exact["table"].features,
+                                         grid, config.threshold)}
     return shields, quality
+
+
+def cliff_shields(config: CliffConfig, data: Transitions
+                  ) -> tuple[dict[str, Shield], dict[str, dict[str, Any]]]:
+    """Fit the Cliff Walking predictors on controlled-setup data; build the full-grid
+    shields. Returns (shields, predictor quality)."""
+    exact, seconds = _exact_shields(config, data)
+    learned, quality = _learned_shields(config, data, exact, seconds["table"])
+    return {**learned, **exact}, quality
 
 
 def cliff_data(config: CliffConfig) -> Transitions:
@@ -93,21 +119,48 @@ def cliff_data(config: CliffConfig) -> Transitions:
 
 
 def run_cliff(config: CliffConfig, jobs: int, progress: bool,
-               checkpoint_dir: str | os.PathLike | None) -> Results:
+              checkpoint_dir: str | os.PathLike | None) -> Results:
+    """Collect, fit and compare. The CA-MLPs are fitted in a thread while the workers
+    already train the agents that need no fitting (none, table, oracle): importing torch
+    and fitting take about as long as those runs. Results do not depend on this overlap."""
     timings = {}
     start = time.perf_counter()
     fw, fh = config.full
     data = cliff_data(config)
     timings["collect"] = time.perf_counter() - start
+    exact, seconds = _exact_shields(config, data)
+    common = dict(seeds=config.seeds, episodes=config.episodes, agent=config.agent,
+                  root_seed=config.root_seed, max_steps=config.max_steps, jobs=jobs,
+                  progress=progress, checkpoint_dir=checkpoint_dir,
+                  fingerprint=repr(config), meta={"env": "cliff"})
+    env = _CliffFactory(fw, fh, config.walls)
     start = time.perf_counter()
-    shields, quality = cliff_shields(config, data)
-    timings["fit"] = time.perf_counter() - start
-    quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
-    start = time.perf_counter()
-    comparison = compare(
-        lambda: CliffWalkingEnv(fw, fh, config.walls), shields, seeds=config.seeds,
-        episodes=config.episodes, agent=config.agent, root_seed=config.root_seed,
-        max_steps=config.max_steps, jobs=jobs, progress=progress,
-        checkpoint_dir=checkpoint_dir, fingerprint=repr(config), meta={"env": "cliff"})
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        fitting = pool.submit(_timed, _learned_shields, config, data, exact,
+                              seconds["table"])
+        first = compare(env, exact, **common)
+        (learned, quality), timings["fit"] = fitting.result()
+    second = compare(env, learned, baseline=False, **common)
     timings["train"] = time.perf_counter() - start
+    merged = first.merge(second)
+    order = ["none", *learned, *exact]  # the order of one compare over every shield
+    comparison = Comparison({name: merged.runs[name] for name in order}, merged.seeds,
+                            merged.meta)
+    quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
     return Results("cliff", config, comparison, quality, timings)
+
+
+def _timed(function: Any, *args: Any) -> tuple[Any, float]:
+    start = time.perf_counter()
+    result = function(*args)
+    return result, time.perf_counter() - start
+
+
+class _CliffFactory:
+    """The full grid, built in each worker (picklable)."""
+
+    def __init__(self, width: int, height: int, walls: str) -> None:
+        self.args = (width, height, walls)
+
+    def __call__(self) -> CliffWalkingEnv:
+        return CliffWalkingEnv(*self.args)
