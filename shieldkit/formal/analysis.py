@@ -8,7 +8,8 @@ For a horizon H (the action itself counts as the first step),
 (DONE contributes 0), so ``q_H(s, a)`` is the least probability of reaching the unsafe set
 within H steps after taking ``a`` in ``s`` when every later step acts as safely as
 possible: Storm's ``Pmin=? [F<=H-1 "unsafe"]`` of the successors, expanded by one step
-for the action. ``H = 1`` is the one-step risk.
+for the action (and ``min_a q_H`` is Storm's ``Pmin=? [F<=H "unsafe"]``;
+:mod:`shieldkit.formal.storm` checks both). ``H = 1`` is the one-step risk.
 
 The iteration is vectorised (one sparse product and a strided minimum per step, no loop
 over states), restricted to the states whose value can be positive within the horizon
@@ -29,7 +30,13 @@ import numpy as np
 from shieldkit._validation import check_int, check_positive_float
 from shieldkit.errors import ShieldkitError
 from shieldkit.formal._sparse import add_matvec
-from shieldkit.formal.graph import NEVER, certain_failure, failure_distance
+from shieldkit.formal.graph import (
+    NEVER,
+    _certain_failure,
+    _failure_distance,
+    _state_to_rows,
+    failure_distance,
+)
 
 if TYPE_CHECKING:
     from shieldkit.formal.mdp import FiniteMDP
@@ -77,13 +84,23 @@ class _Restricted(NamedTuple):
     # the action is unavailable
 
 
+def _failing(mdp: FiniteMDP, fixed_one: np.ndarray | None) -> np.ndarray:
+    """A vector over the transitions' columns: 1 at FAIL and at the states of the mask
+    ``fixed_one`` (shape (n_states,)), 0 elsewhere (DONE too); shape (n_states + 2,)."""
+    out = np.zeros(mdp.n_states + 2)
+    if fixed_one is not None:
+        out[:mdp.n_states][fixed_one] = 1.0
+    out[mdp.fail] = 1.0
+    return out
+
+
 def _restrict(mdp: FiniteMDP, states: np.ndarray, fixed_one: np.ndarray | None) -> _Restricted:
     k = mdp.n_actions
     rows = (states[:, None] * k + np.arange(k)).reshape(-1)
     block = mdp.transitions[rows]
-    base = block[:, mdp.fail].toarray().ravel()
-    if fixed_one is not None and fixed_one.any():
-        base += block[:, :mdp.n_states] @ fixed_one.astype(np.float64)
+    base = np.zeros(len(rows))
+    # P(FAIL) (+ P(certain failure)) per row: one product, no column slicing
+    add_matvec(block, _failing(mdp, fixed_one), base)
     base[~mdp.available.reshape(-1)[rows]] = np.inf
     matrix = block[:, states].tocsr()
     return _Restricted(states, matrix, base)
@@ -94,6 +111,12 @@ def _bellman(system: _Restricted, x: np.ndarray, work: np.ndarray, out: np.ndarr
     """``out[i] = min_a (base + matrix @ x)[i * k + a]``."""
     np.copyto(work, system.base)
     add_matvec(system.matrix, x, work)
+    return _action_min(work, k, out)
+
+
+def _action_min(work: np.ndarray, k: int, out: np.ndarray) -> np.ndarray:
+    """``out[i] = min_a work[i * k + a]`` by strided minima (numpy's ``min(axis=1)`` over
+    a length-k axis is several times slower)."""
     if k == 1:
         np.copyto(out, work)
         return out
@@ -106,8 +129,9 @@ def _bellman(system: _Restricted, x: np.ndarray, work: np.ndarray, out: np.ndarr
 def _action_values(mdp: FiniteMDP, v: np.ndarray) -> np.ndarray:
     """q = P(FAIL) + P @ v over every (s, a), with the fail-closed conventions."""
     matrix = mdp.transitions
-    q = matrix[:, mdp.fail].toarray().ravel()
-    add_matvec(matrix[:, :mdp.n_states].tocsr(), v, q)
+    extended = np.concatenate([v, [1.0, 0.0]])  # FAIL counts 1, DONE 0: one product
+    q = np.zeros(matrix.shape[0])
+    add_matvec(matrix, extended, q)
     q = q.reshape(mdp.n_states, mdp.n_actions)
     q[(np.diff(matrix.indptr) == 0).reshape(q.shape)] = 1.0  # no outcomes: fail closed
     q[mdp.unsafe_states] = 1.0
@@ -116,7 +140,8 @@ def _action_values(mdp: FiniteMDP, v: np.ndarray) -> np.ndarray:
 
 
 def _state_values(mdp: FiniteMDP, q: np.ndarray) -> np.ndarray:
-    return np.where(mdp.available, q, np.inf).min(axis=1)
+    masked = np.where(mdp.available, q, np.inf).reshape(-1)
+    return _action_min(masked, mdp.n_actions, np.empty(mdp.n_states))
 
 
 def analyse(mdp: FiniteMDP, horizon: int | None = None, *, tol: float = TOLERANCE,
@@ -160,25 +185,28 @@ def analyse(mdp: FiniteMDP, horizon: int | None = None, *, tol: float = TOLERANC
         return SafetyAnalysis(q, _state_values(mdp, q), q, horizon, 0.0, iterations)
     tol = check_positive_float(tol, "tol")
     max_iterations = check_int(max_iterations, "max_iterations", min_value=1)
-    dist = failure_distance(mdp)
+    reverse = _state_to_rows(mdp)  # one transpose for both graph searches
+    dist = _failure_distance(mdp, None, reverse)
     region = (dist.state == NEVER) & ~mdp.unsafe_states
-    certain = certain_failure(mdp, region)
+    certain = _certain_failure(mdp, region, reverse)
     states = np.flatnonzero(~region & ~certain & ~mdp.unsafe_states)
     lower, upper = np.zeros(len(states)), np.ones(len(states))
     iterations, gap = 0, 0.0
     if len(states):
         system = _restrict(mdp, states, certain)
         work = np.empty(len(system.base))
+        spare_lower, spare_upper = np.empty_like(lower), np.empty_like(upper)
         gap = 1.0
         while gap > tol:
             if iterations >= max_iterations:
                 raise NotConvergedError(
                     f"interval iteration left a gap of {gap!r} after {iterations} "
                     f"iterations (tol == {tol!r}); raise max_iterations")
-            lower = _bellman(system, lower, work, np.empty_like(lower), k)
-            upper = _bellman(system, upper, work, np.empty_like(upper), k)
+            lower, spare_lower = _bellman(system, lower, work, spare_lower, k), lower
+            upper, spare_upper = _bellman(system, upper, work, spare_upper, k), upper
             iterations += 1
-            gap = float((upper - lower).max())
+            np.subtract(upper, lower, out=spare_upper)
+            gap = float(spare_upper.max())
     results = []
     for values in (upper, lower):
         v = certain.astype(np.float64)

@@ -9,8 +9,9 @@ action whose every outcome stays in the region. It is also exactly the set where
 least probability of ever failing is 0, and ``D(s) > H`` exactly where it is 0 within H
 steps: the value iteration of :mod:`shieldkit.formal.analysis` skips those states.
 
-Vectorised by layers (one numpy pass per distance, no loop over states); linear in the
-number of outcomes overall.
+Vectorised by layers on one transpose of the transitions (numpy passes over each layer's
+rows, no loop over states): linear in the number of outcomes overall, up to sorting each
+layer's new rows. A probability stored as an explicit 0 is no outcome.
 """
 
 from __future__ import annotations
@@ -45,11 +46,32 @@ class Distances(NamedTuple):
 
 
 def _state_to_rows(mdp: FiniteMDP) -> sp.csr_matrix:
-    """For each state s', the rows (s, a) that reach it with positive probability."""
-    n = mdp.n_states
-    support = mdp.transitions[:, :n]
-    return sp.csr_matrix((np.ones(support.nnz, dtype=np.int8), support.indices,
-                          support.indptr), shape=support.shape).T.tocsr()
+    """For each column c (a state, then FAIL and DONE), the rows (s, a) that reach it with
+    positive probability (explicitly stored zeros are no outcome), shape
+    (n_states + 2, n_states * n_actions), ascending in each row."""
+    matrix = mdp.transitions
+    indptr, indices = matrix.indptr, matrix.indices
+    if matrix.nnz and not matrix.data.all():
+        keep = matrix.data != 0
+        owners = np.repeat(np.arange(matrix.shape[0]), np.diff(indptr))[keep]
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(owners,
+                                                            minlength=matrix.shape[0]))])
+        indices = indices[keep]
+    support = sp.csr_matrix((np.ones(len(indices), dtype=np.int8), indices, indptr),
+                            shape=matrix.shape)
+    return support.T.tocsr()  # one counting-sort transpose (scipy's csr_tocsc)
+
+
+def _distinct(values: np.ndarray) -> np.ndarray:
+    """The distinct values, ascending (sort and compare neighbours: numpy's ``unique``
+    hashes and is several times slower on these index arrays)."""
+    if len(values) < 2:
+        return values
+    values = np.sort(values)
+    keep = np.empty(len(values), dtype=bool)
+    keep[0] = True
+    np.not_equal(values[1:], values[:-1], out=keep[1:])
+    return values[keep]
 
 
 def failure_distance(mdp: FiniteMDP, max_distance: int | None = None) -> Distances:
@@ -66,28 +88,37 @@ def failure_distance(mdp: FiniteMDP, max_distance: int | None = None) -> Distanc
     -------
     Distances
     """
+    return _failure_distance(mdp, max_distance, _state_to_rows(mdp))
+
+
+def _failure_distance(mdp: FiniteMDP, max_distance: int | None,
+                      reverse: sp.csr_matrix) -> Distances:
+    """:func:`failure_distance` on the precomputed ``_state_to_rows(mdp)``."""
     n, k = mdp.n_states, mdp.n_actions
     available = mdp.available.reshape(-1)
     row_dist = np.full(n * k, NEVER, dtype=np.int64)
     state_dist = np.full(n, NEVER, dtype=np.int64)
     unhit = mdp.available.sum(axis=1).astype(np.int64)  # available rows not yet hit
-    reverse = _state_to_rows(mdp)
-    fail_mass = mdp.transitions[:, mdp.fail].toarray().ravel()
-    hit = np.flatnonzero((fail_mass > 0) & available)
+    hit = reverse[mdp.fail].indices  # rows with an outcome into FAIL, ascending
+    hit = hit[available[hit]].astype(np.int64)
     layer = 1
     limit = NEVER if max_distance is None else int(max_distance)
     while len(hit) and layer <= limit:
         row_dist[hit] = layer
-        owners = hit // k
-        unhit -= np.bincount(owners, minlength=n)
-        reached = np.unique(owners)
-        reached = reached[(unhit[reached] == 0) & (state_dist[reached] == NEVER)]
+        owners = hit // k  # ascending, as hit is: count each owner's rows by runs
+        first = np.empty(len(owners), dtype=bool)
+        first[0] = True
+        np.not_equal(owners[1:], owners[:-1], out=first[1:])
+        starts = np.flatnonzero(first)
+        owners = owners[starts]
+        unhit[owners] -= np.diff(np.append(starts, len(hit)))
+        reached = owners[(unhit[owners] == 0) & (state_dist[owners] == NEVER)]
         state_dist[reached] = layer
         layer += 1
         if not len(reached):
             break
-        rows = np.unique(reverse[reached].indices)
-        hit = rows[(row_dist[rows] == NEVER) & available[rows]]
+        rows = reverse[reached].indices
+        hit = _distinct(rows[(row_dist[rows] == NEVER) & available[rows]]).astype(np.int64)
     return Distances(state_dist, row_dist)
 
 
@@ -118,21 +149,28 @@ def winning_actions(mdp: FiniteMDP, region: np.ndarray | None = None) -> np.ndar
 def certain_failure(mdp: FiniteMDP, region: np.ndarray | None = None) -> np.ndarray:
     """The states from which every behaviour fails with probability 1: no path reaches the
     winning region or the end of the episode (DONE). Shape (n_states,), bool."""
-    region = winning_region(mdp) if region is None else region
+    reverse = _state_to_rows(mdp)
+    if region is None:
+        region = (_failure_distance(mdp, None, reverse).state == NEVER) & ~mdp.unsafe_states
+    return _certain_failure(mdp, region, reverse)
+
+
+def _certain_failure(mdp: FiniteMDP, region: np.ndarray,
+                     reverse: sp.csr_matrix) -> np.ndarray:
+    """:func:`certain_failure` on the precomputed ``_state_to_rows(mdp)``."""
     k = mdp.n_actions
     available = mdp.available.reshape(-1)
-    reverse = _state_to_rows(mdp)
-    done_mass = mdp.transitions[:, mdp.done].toarray().ravel()
-    escapes = region.copy()
-    frontier = np.flatnonzero(region)
-    first = np.unique(np.flatnonzero((done_mass > 0) & available) // k)
-    new = first[~escapes[first] & ~mdp.unsafe_states[first]]
+    blocked = mdp.unsafe_states
+    escapes = np.asarray(region, dtype=bool).copy()
+    ends = reverse[mdp.done].indices  # rows with an outcome into DONE
+    first = _distinct(ends[available[ends]] // k)
+    new = first[~escapes[first] & ~blocked[first]]
     escapes[new] = True
-    frontier = np.concatenate([frontier, new])
+    frontier = np.concatenate([np.flatnonzero(region), new])
     while len(frontier):
-        rows = np.unique(reverse[frontier].indices)
-        owners = np.unique(rows[available[rows]] // k)
-        new = owners[~escapes[owners] & ~mdp.unsafe_states[owners]]
+        rows = reverse[frontier].indices
+        owners = rows[available[rows]] // k
+        new = _distinct(owners[~escapes[owners] & ~blocked[owners]])
         escapes[new] = True
         frontier = new
     return ~escapes

@@ -1,0 +1,1 @@
+"""shieldkit tests."""
