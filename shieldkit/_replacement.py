@@ -42,7 +42,10 @@ class Replacer:
         self.n_actions = n_actions
         self.stats = stats
         self._uses_preferences = fallback.uses_preferences
+        self._choose_fast = fallback.choose_fast
+        self._preference_shape = (n_actions,)
         self._every_action = tuple(range(n_actions))
+        self._candidates: dict[bytes, tuple[int, ...]] = {}
 
     def preference_values(self, preferences: Any) -> list[float] | None:
         """The preferences as Python floats, checked, if the fallback reads them."""
@@ -82,10 +85,29 @@ class Replacer:
         stats.decisions += 1
         if values is None:
             values = risk.tolist()
-        if len(values) <= FEW_ACTIONS:  # Python over a few flags: a third of flatnonzero
-            candidates = tuple(a for a, flag in enumerate(mask.tolist()) if flag)
+        few = len(values) <= FEW_ACTIONS
+        if few:  # the permitted indices of each mask, computed once
+            key = mask.tobytes()
+            candidates = self._candidates.get(key)
+            if candidates is None:
+                candidates = self._candidates[key] = tuple(np.flatnonzero(mask).tolist())
         else:
             candidates = tuple(np.flatnonzero(mask).tolist())
+        if few and candidates:
+            # The fallback's fast answer on Python values when the preferences are a plain
+            # array; anything else takes the full path below, which checks everything.
+            prefs = None
+            if preferences is not None and self._uses_preferences:
+                prefs = (preferences.tolist() if preferences.__class__ is np.ndarray
+                         and preferences.shape == self._preference_shape else False)
+            if prefs is not False:
+                try:
+                    answer = self._choose_fast(proposed, candidates, values, prefs)
+                except Exception:  # decided again, and rejected, by the full path
+                    answer = None
+                if answer.__class__ is int and answer in candidates:
+                    stats.overrides += 1
+                    return make_decision(answer, proposed, risk, mask, True, False)
         if not candidates:
             stats.no_safe_action += 1
             usable = (self._every_action if available is None

@@ -116,6 +116,8 @@ class RiskBudgetShield(Shield):
         self._available = predictor.available_
         self._q_rows = self._q.tolist()
         self._v_list = self._v.tolist()
+        self._available_rows = np.asarray(self._available, dtype=bool).tolist()
+        self._n_states = len(self._q_rows)
         self.budget: float | None = None
         self.episode_bound: float | None = None
         #: Steps whose executed action did not fit the budget (possible only when an
@@ -124,7 +126,9 @@ class RiskBudgetShield(Shield):
         self._pending: tuple[int, int] | None = None
 
     def _index(self, observation: Any) -> int:
-        return int(self.features(observation)[0])  # type: ignore[misc]
+        if observation.__class__ is int and 0 <= observation < self._n_states:
+            return observation
+        return int(self.features(observation)[0])  # type: ignore[misc]  # checks it
 
     def start_episode(self, observation: Any) -> None:
         s = self._index(observation)
@@ -146,22 +150,29 @@ class RiskBudgetShield(Shield):
             self.budget = min(1.0, self._v_list[s] + slack)
         return self.budget
 
+    def _mask(self, s: int, budget: float) -> np.ndarray:
+        """The actions of ``s`` that fit ``budget`` (read-only, shared between equal masks)."""
+        return self._scorer.mask_of([q <= budget and ok for q, ok in
+                                     zip(self._q_rows[s], self._available_rows[s],
+                                         strict=True)])
+
     def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
         s = self._index(observation)
-        risk = self._q[s]
-        return risk, (risk <= self._budget_at(s)) & self._available[s]
+        return self._q[s], self._mask(s, self._budget_at(s))
 
     def decide(self, state: Any, action: int, preferences: Any = None,
                action_mask: Any = None):
         """As :meth:`Shield.decide`, against the remaining budget; the executed action's
         bound is charged to the budget at the next decision."""
-        self._check_action(action)
+        if action.__class__ is not int or not 0 <= action < self._n_actions:
+            self._check_action(action)
         s = self._index(state)
-        risk, mask = self._score(state)
+        mask = self._mask(s, self._budget_at(s))
+        risk = self._q[s]
         if action_mask is not None:
             mask = mask & self._check_mask(action_mask)
         if mask[action]:
-            self.stats.decisions += 1
+            self._stats.decisions += 1
             decision = make_decision(int(action), int(action), risk, mask, False, False)
         else:
             decision = self._replacer.replace(

@@ -52,8 +52,17 @@ def grid() -> CliffGrid:
 
 
 @pytest.fixture(scope="session")
-def backends(grid) -> dict[str, Backend]:
-    """The five backends, fitted once per session (the two MLPs take about 2 s)."""
+def mlp_kernel() -> str:
+    """The MLP's single-state path, chosen (numba compiled) before anything is timed."""
+    from shieldkit.predictors.mlp import inference_kernel
+
+    return inference_kernel()
+
+
+@pytest.fixture(scope="session")
+def backends(grid, mlp_kernel) -> dict[str, Backend]:
+    """The five backends, fitted once per session (the two MLPs take about 2 s); each
+    MLP has answered one single-state query (numba's compilation is not timed)."""
     from sklearn.linear_model import LogisticRegression
 
     small = CliffGrid(6, 4, "blocked")
@@ -76,6 +85,8 @@ def backends(grid) -> dict[str, Backend]:
         local6.transform(cells6), actions6, unsafe6)
     out["sklearn-logreg"] = Backend("sklearn-logreg", logreg,
                                     GridFeatures(WIDTH, HEIGHT, "local"))
+    for backend in out.values():
+        backend.predictor.risk_unchecked(backend.state(0))
     return out
 
 

@@ -29,14 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tests.benchmarks.constants import (
-    BLAS_GROUP,
-    EPISODE_GROUP,
-    MEMORY_GROUP,
-    PRECOMPUTED_GROUP,
-    batch_group,
-    live_group,
-)
+from tests.benchmarks.targets import fmt_ratio, fmt_us, per_call, targets
 
 # ------------------------------------------------------------------ runner
 FULL_OPTIONS = ["--benchmark-min-rounds=5", "--benchmark-max-time=0.3",
@@ -67,31 +60,8 @@ def run_suite(json_path: Path, *, quick: bool = False,
 
 
 # ------------------------------------------------------------------ report
-def _fmt_us(seconds: float) -> str:
-    us = seconds * 1e6
-    if us >= 100:
-        return f"{us:,.0f}"
-    if us >= 10:
-        return f"{us:.1f}"
-    if us >= 1:
-        return f"{us:.2f}"
-    return f"{us:.3f}"
-
-
-def _fmt_ratio(x: float) -> str:
-    return f"{x:.0f}x" if x >= 100 else f"{x:.1f}x" if x >= 10 else f"{x:.2f}x"
-
-
 def _fmt_bytes(n: float) -> str:
     return f"{n / 1e6:.2f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
-
-
-def _per_call(bench: dict[str, Any], stat: str = "median") -> float:
-    """Seconds per unit (median or min over rounds): per step for episodes, per call
-    otherwise."""
-    value = bench["stats"][stat]
-    steps = bench["extra_info"].get("steps")
-    return value / steps if steps else value
 
 
 def _groups(benchmarks: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -103,111 +73,13 @@ def _groups(benchmarks: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]
     return groups
 
 
-class _Lookup:
-    """Median per unit by (group, test name); missing entries are None."""
-
-    def __init__(self, benchmarks: list[dict[str, Any]]):
-        self.by_key = {(b["group"], b["name"]): b for b in benchmarks}
-
-    def get(self, group: str, name: str, stat: str = "median") -> float | None:
-        bench = self.by_key.get((group, name))
-        return None if bench is None else _per_call(bench, stat)
-
-    def extra(self, group: str, name: str, key: str) -> Any:
-        bench = self.by_key.get((group, name))
-        return None if bench is None else bench["extra_info"].get(key)
-
-
-def _targets(benchmarks: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
-    """(target, measured, verdict) rows of the issue's targets."""
-    m = _Lookup(benchmarks)
-    rows: list[tuple[str, str, str]] = []
-
-    def verdict(ok: bool | None) -> str:
-        return "n/a" if ok is None else "**met**" if ok else "**missed**"
-
-    dict_gate = m.get(PRECOMPUTED_GROUP, "test_baseline_dict_lookup_gate")
-    if dict_gate is not None:
-        rows.append(("dict-lookup gate (baseline), about 0.08 µs",
-                     f"{_fmt_us(dict_gate)} µs", "reference"))
-    for backend in ("table", "oracle"):
-        t = m.get(PRECOMPUTED_GROUP, f"test_decide_precomputed[{backend}]")
-        if t is not None and dict_gate:
-            rows.append((f"{backend} `Shield.decide`, 4 actions: < 1 µs and <= 10x dict lookup",
-                         f"{_fmt_us(t)} µs, {_fmt_ratio(t / dict_gate)} dict",
-                         verdict(t < 1e-6 and t / dict_gate <= 10)))
-        live = m.get(live_group(backend), f"test_decide_live[pass-{backend}]")
-        base = m.get(live_group(backend), f"test_baseline_dict_lookup_gate_live[{backend}]")
-        if live is not None and base:
-            rows.append((f"(for reference) {backend} `Shield.decide` on the live path "
-                         f"(precompute=False) against the same bar",
-                         f"{_fmt_us(live)} µs, {_fmt_ratio(live / base)} dict",
-                         "under the bar" if live < 1e-6 and live / base <= 10
-                         else "over the bar"))
-    for backend in ("mlp-local", "mlp-absolute"):
-        group = live_group(backend)
-        live = m.get(group, f"test_decide_live[pass-{backend}]")
-        eager = m.get(group, f"test_torch_eager_4_actions[{backend}]")
-        if live is not None and eager is not None:
-            live_min = m.get(group, f"test_decide_live[pass-{backend}]", "min")
-            eager_min = m.get(group, f"test_torch_eager_4_actions[{backend}]", "min")
-            rows.append((f"{backend} `Shield.decide` live, one 4-action state: < 6 µs and "
-                         f">= 4x faster than torch eager",
-                         f"{_fmt_us(live)} µs; torch eager {_fmt_us(eager)} µs = "
-                         f"{_fmt_ratio(eager / live)} slower (minima: {_fmt_us(live_min)} "
-                         f"vs {_fmt_us(eager_min)} µs = {_fmt_ratio(eager_min / live_min)})",
-                         verdict(live < 6e-6 and eager / live >= 4)))
-    for name in ("test_predict_proba[mlp-local-1024]", "test_predict_proba[mlp-absolute-1024]",
-                 "test_predict_proba_unchecked_mlp[1024]"):
-        t = m.get(batch_group(1024), name)
-        if t is not None:
-            rate = 1024 / t
-            best = 1024 / m.get(batch_group(1024), name, "min")
-            rows.append((f"`{name}`: >= 5 million rows/s",
-                         f"{_fmt_us(t)} µs = {rate / 1e6:.1f} M rows/s (fastest round "
-                         f"{best / 1e6:.1f} M rows/s)", verdict(rate >= 5e6)))
-    one = m.get(BLAS_GROUP, "test_blas_threads_textbook_numpy[1]")
-    two = m.get(BLAS_GROUP, "test_blas_threads_textbook_numpy[2]")
-    if one and two:
-        rows.append(("BLAS trap, textbook numpy pass: 2 BLAS threads / 1 thread",
-                     _fmt_ratio(two / one), "measured (the trap, when > 1)"))
-    one = m.get(BLAS_GROUP, "test_blas_threads_shieldkit[1]")
-    two = m.get(BLAS_GROUP, "test_blas_threads_shieldkit[2]")
-    if one and two:
-        rows.append(("shieldkit's pass does not fall into it: 2 BLAS threads / 1 thread "
-                     "about 1", _fmt_ratio(two / one), verdict(two / one < 1.5)))
-    base = m.get(EPISODE_GROUP, "test_baseline_sarsa_unshielded")
-    for name, label in (("test_sarsa_shielded[table-precomputed]", "precomputed"),
-                        ("test_sarsa_shielded[table-live]", "live")):
-        t = m.get(EPISODE_GROUP, name)
-        if t is not None and base:
-            ok = t / base <= 3
-            rows.append((f"SARSA step gated by the lookup table ({label}): <= 3x unshielded"
-                         if label == "precomputed" else
-                         "(for reference) SARSA step gated by the live lookup table, same bar",
-                         f"{_fmt_us(t)} vs {_fmt_us(base)} µs per step = "
-                         f"{_fmt_ratio(t / base)}",
-                         verdict(ok) if label == "precomputed"
-                         else "under the bar" if ok else "over the bar"))
-    for name in ("test_memory_lookup_table_shield", "test_memory_mlp_shield"):
-        retained = m.extra(MEMORY_GROUP, name, "retained_bytes")
-        saved = m.extra(MEMORY_GROUP, name, "saved_bytes")
-        what = m.extra(MEMORY_GROUP, name, "what")
-        if retained is not None:
-            rows.append((f"memory, {what}: under a few MB",
-                         f"{_fmt_bytes(retained)} retained (tracemalloc), "
-                         f"{_fmt_bytes(saved)} saved file",
-                         verdict(max(retained, saved) < 5e6)))
-    return rows
-
-
 def _extra_text(bench: dict[str, Any], median: float) -> str:
     info = bench["extra_info"]
     parts = []
     if info.get("rows"):
         parts.append(f"{info['rows'] / median / 1e6:.2f} M rows/s")
     if info.get("steps"):
-        parts.append(f"{info['steps']} steps, {_fmt_us(bench['stats']['median'])} µs/episode")
+        parts.append(f"{info['steps']} steps, {fmt_us(bench['stats']['median'])} µs/episode")
     for key in ("blas_threads", "torch_threads"):
         if key in info:
             parts.append(f"{key.replace('_', ' ')}: {info[key]}")
@@ -231,7 +103,7 @@ def render_report(data: dict[str, Any], *, command: Sequence[str], quick: bool) 
         f"- Machine: {machine.get('cpu', {}).get('brand_raw', platform.processor() or '?')}, "
         f"{os.cpu_count()} logical CPUs, Python {platform.python_version()}, "
         f"{_versions()}",
-        f"- Command: `python -m shieldkit.bench{' --quick' if quick else ''}` "
+        f"- Command: `python -m tests.benchmarks.report{' --quick' if quick else ''}` "
         f"(runs `{' '.join(_short(command))}`)",
         "",
         "How to read: each table is one group of like-for-like measurements. *median* is "
@@ -245,28 +117,28 @@ def render_report(data: dict[str, Any], *, command: Sequence[str], quick: bool) 
         "shared with other work, load only ever adds time, so the ratio of minima is the "
         "steadier comparison when the two disagree. Target verdicts use medians.",
         "",
-        "## Targets (issue 6)",
+        "## Targets",
         "",
         "| target | measured | verdict |",
         "|---|---|---|",
     ]
-    lines += [f"| {t} | {m} | {v} |" for t, m, v in _targets(benchmarks)]
+    lines += [f"| {t} | {m} | {v} |" for t, m, v in targets(benchmarks)]
     for group, rows in _groups(benchmarks).items():
         baseline = next((b for b in rows if b["extra_info"].get("baseline")), None)
-        base = _per_call(baseline) if baseline else None
-        base_min = _per_call(baseline, "min") if baseline else None
+        base = per_call(baseline) if baseline else None
+        base_min = per_call(baseline, "min") if baseline else None
         lines += ["", f"## {group}", "",
                   "| benchmark | median µs | ratio | min µs | ratio of min | notes |",
                   "|---|---:|---:|---:|---:|---|"]
         for bench in rows:
-            per, low = _per_call(bench), _per_call(bench, "min")
+            per, low = per_call(bench), per_call(bench, "min")
             name = f"`{bench['name']}`"
             if bench is baseline:
                 name += " **baseline**"
-            ratio = "1.00x" if bench is baseline else (_fmt_ratio(per / base) if base else "")
+            ratio = "1.00x" if bench is baseline else (fmt_ratio(per / base) if base else "")
             ratio_min = ("1.00x" if bench is baseline
-                         else _fmt_ratio(low / base_min) if base_min else "")
-            lines.append(f"| {name} | {_fmt_us(per)} | {ratio} | {_fmt_us(low)} | {ratio_min} "
+                         else fmt_ratio(low / base_min) if base_min else "")
+            lines.append(f"| {name} | {fmt_us(per)} | {ratio} | {fmt_us(low)} | {ratio_min} "
                          f"| {_extra_text(bench, per)} |")
     return "\n".join(lines) + "\n"
 
@@ -294,9 +166,9 @@ def _versions() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m shieldkit.bench`` (and ``shieldkit bench``)."""
+    """Entry point of ``python -m tests.benchmarks.report``."""
     parser = argparse.ArgumentParser(
-        prog="shieldkit bench",
+        prog="python -m tests.benchmarks.report",
         description="Run the gating micro-benchmarks and write a markdown table of medians "
                     "and ratios to each group's baseline.")
     parser.add_argument("--out", type=Path, default=None,
@@ -313,7 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         code, command = run_suite(json_path.resolve(), quick=args.quick,
                                   extra_args=args.pytest_args)
         if not json_path.exists():
-            print(f"shieldkit bench: pytest exited with {code} and wrote no results",
+            print(f"benchmarks: pytest exited with {code} and wrote no results",
                   file=sys.stderr)
             return code or 1
         data = json.loads(json_path.read_text())

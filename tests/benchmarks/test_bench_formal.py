@@ -223,3 +223,47 @@ def test_synthesis_frozen_lake(benchmark, frozen_lake, step):
     env, mdp = frozen_lake
     fn = SYNTHESIS_STEPS[step]
     assert measure(benchmark, SYNTHESIS_GROUP, lambda: fn(env, mdp)) is not None
+
+
+# ------------------------------------------------------------------ (c) decisions
+DECISION_GROUP = ("formal: decisions on FrozenLake 8x8 (precomputed shields, the risk "
+                  "budget's step)")
+#: Cell 11 of the 8x8 map (row 1, beside the hole below-right of it): "up" (3) is its only
+#: action that the shields below permit; "down" (1) is blocked.
+EDGE_STATE, EDGE_ACTION, SAFE_ACTION = 11, 1, 3
+
+
+def test_baseline_formal_dict_gate(benchmark, frozen_lake):
+    """The cheapest gate: a dict of permitted flags (the shields' reference)."""
+    _, mdp = frozen_lake
+    permitted = {s: tuple(row) for s, row in enumerate(
+        (analyse(mdp, 10).action_risk <= 0.1).tolist())}
+    measure(benchmark, DECISION_GROUP, lambda: permitted[EDGE_STATE][SAFE_ACTION],
+            baseline=True)
+
+
+@pytest.mark.parametrize("case", ["permitted", "blocked"])
+@pytest.mark.parametrize("name", ["delta", "winning"])
+def test_formal_precomputed_decide(benchmark, frozen_lake, name, case):
+    """As cheap as any precomputed shield: the decision is a table lookup."""
+    _, mdp = frozen_lake
+    shield = (delta_shield(mdp, 0.1, 10) if name == "delta"
+              else winning_region_shield(mdp))
+    assert shield.is_precomputed
+    state, action = EDGE_STATE, SAFE_ACTION if case == "permitted" else EDGE_ACTION
+    decision = measure(benchmark, DECISION_GROUP, lambda: shield.decide(state, action))
+    assert decision.overridden == (case == "blocked") and decision.action == SAFE_ACTION
+
+
+def test_risk_budget_step(benchmark, frozen_lake):
+    """One step of the risk-budget shield: the budget update for the previous step and
+    the decision against the new budget (the shield keeps per-episode state)."""
+    _, mdp = frozen_lake
+    shield = RiskBudgetShield(mdp, 0.2)
+    shield.start_episode(0)
+
+    def step():
+        return shield.decide(EDGE_STATE, EDGE_ACTION)
+
+    decision = measure(benchmark, DECISION_GROUP, step)
+    assert 0.0 <= shield.budget <= 1.0 and decision.action in range(4)

@@ -190,7 +190,7 @@ def test_live_mlp_cartpole_v1_step(benchmark):
 
 
 @pytest.mark.parametrize("case", ["permitted", "blocked"])
-def test_live_mlp_decide(benchmark, backends, case):
+def test_live_mlp_decide(benchmark, backends, mlp_kernel, case):
     """Goal (issue 10): at least 4x faster than torch eager and at most one CartPole-v1
     step, permitted or blocked; the state is given as its feature vector."""
     backend = backends["mlp-local"]
@@ -198,7 +198,8 @@ def test_live_mlp_decide(benchmark, backends, case):
     cell, action = (SAFE_CELL, 1) if case == "permitted" else (EDGE_CELL, DOWN)
     state = backend.state(cell)
     decision = measure(benchmark, LIVE_MLP_GROUP,
-                       lambda: shield.decide(state, action, preferences=PREFERENCES))
+                       lambda: shield.decide(state, action, preferences=PREFERENCES),
+                       kernel=mlp_kernel)
     assert decision.overridden == (case == "blocked")
 
 
