@@ -1,4 +1,5 @@
-"""``shieldkit reproduce cliff|cartpole``: the paper's experiments, end to end."""
+"""``shieldkit reproduce cliff|cartpole|frozenlake``: the paper's experiments (and the
+FrozenLake formal-shield reproduction), end to end."""
 
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
         description="Collect in the controlled setup, fit the predictors, train SARSA agents "
                     "in the full setup with and without shields, and write results.json, "
                     "summary.md and a figure.")
-    parser.add_argument("env", choices=("cliff", "cartpole"))
+    parser.add_argument("env", choices=("cliff", "cartpole", "frozenlake"))
     parser.add_argument("--seeds", type=positive_int, help="agents per shield (default 10)")
     parser.add_argument("--episodes", type=positive_int,
-                        help="episodes per agent (default: 250 cliff, 500 cartpole)")
+                        help="episodes per agent (default: 250 cliff, 500 cartpole, 500 "
+                             "frozenlake)")
     parser.add_argument("--root-seed", type=any_int, dest="root_seed",
                         help="root seed every run's seed derives from (default 0)")
     parser.add_argument("--algorithm", choices=("sarsa", "q-learning"),
@@ -43,10 +45,11 @@ def run(args: argparse.Namespace) -> int:
         check_writable_dir(os.path.join(out, "checkpoints"), name="--out")
     except InvalidInputError as exc:
         fail("shieldkit reproduce", str(exc))
-    from shieldkit.experiments.reproduce import CartPoleConfig, CliffConfig
+    from shieldkit.experiments.reproduce import CartPoleConfig, CliffConfig, FrozenLakeConfig
     from shieldkit.experiments.reproduce import run as run_experiment
 
-    config_cls = CliffConfig if args.env == "cliff" else CartPoleConfig
+    config_cls = {"cliff": CliffConfig, "cartpole": CartPoleConfig,
+                  "frozenlake": FrozenLakeConfig}[args.env]
     overrides = {name: getattr(args, name) for name in ("seeds", "episodes", "root_seed")
                  if getattr(args, name) is not None}
     config = config_cls()

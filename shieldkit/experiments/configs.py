@@ -86,3 +86,66 @@ class CartPoleConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     #: Smoothing window of the figures (paper: 30 for Cart Pole).
     smoothing: int = 30
+
+
+#: The maps of the FrozenLake reproduction: (name, rows). "8x8" and "4x4" are Gymnasium's
+#: own ``MAPS``; "5x5" is ``generate_random_map(5, p=0.8, seed=109)``, kept because its
+#: start is outside the winning region (least probability of ever falling: 0.2) while
+#: the goal can be reached safely once inside it.
+FROZEN_LAKE_MAPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("8x8", ("SFFFFFFF", "FFFFFFFF", "FFFHFFFF", "FFFFFHFF", "FFFHFFFF", "FHHFFFHF",
+             "FHFFHFHF", "FFFHFFFG")),
+    ("4x4", ("SFFF", "FHFH", "FFFH", "HFFG")),
+    ("5x5", ("SHFFF", "FFFFH", "HFFFF", "FHFFF", "FFFFG")),
+)
+
+
+@dataclass(frozen=True)
+class FrozenLakeConfig:
+    """The FrozenLake reproduction: formal shields from the known MDP, a shield from an
+    interval model learned in a controlled setup, and a CA-MLP, on several maps."""
+
+    seeds: int = 10
+    #: Training episodes per agent (epsilon reaches 0.08 at episode 500).
+    episodes: int = 500
+    #: FrozenLake-v1's ``max_episode_steps``, and the cut of collected episodes.
+    max_steps: int = 100
+    root_seed: int = 0
+    #: (name, rows) of each map; the first is the main one.
+    maps: tuple[tuple[str, tuple[str, ...]], ...] = FROZEN_LAKE_MAPS
+    slippery: bool = True
+    #: Per-step delta-shields: permit an action iff its least probability of falling
+    #: within ``delta_horizon`` steps (None: ever) is <= delta.
+    deltas: tuple[float, ...] = (0.01, 0.05, 0.2, 0.5)
+    delta_horizon: int | None = None
+    #: Episode-wide risk-budget shields: P(the episode falls) <= max(budget, v(start)).
+    budgets: tuple[float, ...] = (0.05, 0.2, 0.5)
+    #: Episodes recorded in the controlled setup (a hole returns the agent to the start)
+    #: with epsilon = collect_epsilon; each cut at max_steps (measured on 8x8: 1,000
+    #: episodes leave 70 of 212 decision pairs below min_visits and the CA-MLP at recall
+    #: 0.88; 3,000 leave 46, recall 0.99, in 2.5 s).
+    collect_episodes: int = 3000
+    collect_epsilon: float = 0.9
+    #: The learned interval model: confidence 1 - alpha; "observed" support (every
+    #: outcome of a trusted pair assumed seen: with "all" the bound is vacuous at this
+    #: data size, see the summary); pairs seen fewer than min_visits times are unknown
+    #: (risk 1). A FrozenLake outcome has probability 1/3, so 30 visits miss one with
+    #: probability (2/3)**30 < 1e-5.
+    alpha: float = 0.05
+    support: str = "observed"
+    min_visits: int = 30
+    #: Horizon and per-step deltas of the learned delta-shields, and the budgets of the
+    #: learned risk-budget shields (on the unbounded learned bound, which robust
+    #: iteration down from 1 leaves near 1 where the data seldom reach the goal).
+    learned_horizon: int = 10
+    learned_deltas: tuple[float, ...] = (0.05, 0.2)
+    learned_budgets: tuple[float, ...] = (0.2,)
+    #: CA-MLP on the 4-neighbour features (paper: 190 hidden units, lr 0.01, Adam).
+    hidden: int = 190
+    epochs: int = 500
+    #: Threshold of the one-step oracle and the CA-MLP (paper: 70 %), and the fallback.
+    threshold: float = 0.7
+    fallback: str = "best"
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    #: Smoothing window of the learning curves (a 0/1 reward needs a wide one).
+    smoothing: int = 30
