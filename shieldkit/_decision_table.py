@@ -62,17 +62,18 @@ def checked_answer(action: Any, candidates: Sequence[int]) -> int | None:
 
 
 def no_safe_replacement(proposed: int, available: Sequence[int], risk: Sequence[float]
-                        ) -> int:
+                        ) -> int | None:
     """What a shield executes when it permits nothing: the least risky available action,
-    or the proposal itself when it is available and as little risky (or no risk is
-    known), since replacing it would change the agent's choice for no safety."""
+    or the proposal itself when it is available and as little risky, since replacing it
+    would change the agent's choice for no safety. None when no available action has a
+    known risk (the predictor failed): the shield then asks its fallback."""
     if not available:  # nothing available at all: keep the proposal
         return proposed
+    if all(risk[a] != risk[a] for a in available):  # every risk NaN
+        return None
     best = least_risky_of(available, risk)
-    if proposed in available:
-        value, best_value = risk[proposed], risk[best]
-        if value == best_value or all(risk[a] != risk[a] for a in available):
-            return proposed
+    if proposed in available and risk[proposed] == risk[best]:
+        return proposed
     return best
 
 

@@ -5,7 +5,10 @@ the permitted actions and checks the answer again: an answer that is not a permi
 action (or a fallback that raises) is replaced by the least risky permitted action and
 counted as a rejection. When nothing is permitted the fallback is not asked: the shield
 executes the least risky available action (the proposal itself when it ties) and flags
-the decision (:func:`~shieldkit._decision_table.no_safe_replacement`).
+the decision (:func:`~shieldkit._decision_table.no_safe_replacement`). If no risk is
+known at all (the predictor failed), the proposal cannot be trusted either: the fallback
+chooses among the available actions (a ``fixed:<a>`` fallback is the natural "safe
+default"), and the decision is flagged.
 """
 
 from __future__ import annotations
@@ -113,6 +116,14 @@ class Replacer:
             usable = (self._every_action if available is None
                       else tuple(np.flatnonzero(available).tolist()))
             action = no_safe_replacement(proposed, usable, values)
+            if action is None:  # nothing known: the fallback's choice, never the proposal's
+                allowed = np.zeros(self.n_actions, dtype=bool)
+                allowed[list(usable)] = True
+                action = self.answer(state, proposed, risk, allowed, preferences, usable,
+                                     None)
+                if action is None:
+                    stats.fallback_rejections += 1
+                    action = usable[0]
             if action != proposed:
                 stats.overrides += 1
             return make_decision(action, proposed, risk, mask, action != proposed, True)

@@ -551,3 +551,18 @@ def test_constructor_rejects_a_fixed_fallback_out_of_range_and_a_non_bool_precom
         Shield(predictor, fallback="fixed:9")
     with pytest.raises(InvalidInputError, match="precompute == 'no'"):
         Shield(predictor, precompute="no")
+
+
+def test_a_broken_predictor_does_not_let_the_proposal_through():
+    """Every risk NaN: nothing is permitted and nothing is known, so the fallback chooses
+    among the available actions (not the proposal, which is as untrusted as the rest)."""
+    predictor = fixed([np.nan] * 4)
+    for fallback, preferences, expected in (("fixed:2", None, 2),
+                                            ("best", [0.0, 5.0, 1.0, 2.0], 1)):
+        shield = Shield(predictor, fallback=fallback, precompute=False)
+        decision = shield.decide(np.zeros(1), 0, preferences)
+        assert decision.no_safe_action and decision.action == expected
+        assert decision.overridden and shield.stats.predictor_failures == 1
+    masked = Shield(predictor, fallback="fixed:2", precompute=False)
+    decision = masked.decide(np.zeros(1), 0, None, [True, True, False, True])
+    assert decision.action in (0, 1, 3) and masked.stats.fallback_rejections == 1

@@ -75,7 +75,7 @@ class _MDPPredictor(EffectPredictor):
 
     def _index(self, states: np.ndarray) -> np.ndarray:
         index = states[:, 0]
-        n = self._mdp().n_states
+        n = self.n_observations
         if not (np.all(index == np.round(index)) and index.min() >= 0 and index.max() < n):
             raise InvalidInputError(f"states must be state indices in [0, {n}), got "
                                     f"{index[:5].tolist()!r}")
