@@ -172,6 +172,15 @@ class IntervalRiskPredictor(_MDPPredictor):
         # where every iterate bounds the truth from above, until no bound moves by tol.
         values = np.zeros(n + 2) if horizon is not None else np.ones(n + 2)
         values[n], values[n + 1] = 1.0, 0.0
+        # Iterating down from 1 cannot leave a safe loop (a "wait" self-loop keeps its 1
+        # for ever): with the observed support assumed to be the true one, the states that
+        # can avoid FAIL for certain on that support have risk 0 under every model in the
+        # set, so they are fixed at 0 (Storm's prob0 step). With support "all" any
+        # outcome is possible and no state is surely safe.
+        sure = (self._surely_safe(estimate, seen) if horizon is None
+                and self.support == "observed" else None)
+        if sure is not None:
+            values[:n][sure] = 0.0
         steps = horizon - 1 if horizon is not None else None
         done = 0
         while True:
@@ -179,6 +188,8 @@ class IntervalRiskPredictor(_MDPPredictor):
             if steps is not None and done >= steps:
                 break
             state = np.where(unavailable, np.inf, q).reshape(n, k).min(axis=1)
+            if sure is not None:
+                state[sure] = 0.0
             change = float(np.abs(state - values[:n]).max())
             values[:n] = state
             done += 1
@@ -187,15 +198,30 @@ class IntervalRiskPredictor(_MDPPredictor):
                 break
         return q.reshape(n, k)
 
+    def _surely_safe(self, estimate: sp.csr_matrix, seen: np.ndarray) -> np.ndarray:
+        """The winning region of the observed support (unseen pairs lead to FAIL)."""
+        from shieldkit.formal.graph import winning_region
+        from shieldkit.formal.mdp import FiniteMDP
+
+        n, k = self.counts.n_states, self.counts.n_actions
+        fail = sp.csr_matrix((np.ones(int((~seen).sum())), (np.flatnonzero(~seen),
+                              np.full(int((~seen).sum()), n))), shape=estimate.shape)
+        available = self.available_ & seen.reshape(n, k)
+        available[~available.any(axis=1)] = True  # unseen everywhere: its FAIL rows
+        support = FiniteMDP(n, k, (estimate + fail).tocsr(), available, np.zeros(n, bool))
+        return winning_region(support)
+
     def _robust_q(self, estimate: sp.csr_matrix, values: np.ndarray, half: np.ndarray,
                   seen: np.ndarray, starts: np.ndarray) -> np.ndarray:
         """max over the confidence set of P(FAIL) + P . v, per (s, a): move up to eps/2 of
         mass from the lowest-valued outcomes to the worst one (FAIL, value 1, or the
         worst observed outcome with ``support="observed"``)."""
         q = np.ones(estimate.shape[0])
+        if not len(starts):  # nothing observed: every pair fails closed
+            return q
         expected = estimate @ values
         outcome_values = values[estimate.indices]
-        lowest = np.minimum.reduceat(outcome_values, starts) if len(starts) else []
+        lowest = np.minimum.reduceat(outcome_values, starts)
         worst = (np.maximum.reduceat(outcome_values, starts) if self.support == "observed"
                  else 1.0)
         q[seen] = np.minimum(1.0, expected[seen] + half[seen] * (worst - lowest))

@@ -13,8 +13,8 @@ extra columns are sinks that end the analysis:
 
 So "reaching the unsafe set" is "reaching FAIL", and every safety question below is a
 reachability question on this matrix. Builders: :meth:`FiniteMDP.from_arrays`,
-:meth:`FiniteMDP.from_gymnasium`, :meth:`FiniteMDP.from_cliff_grid`, and
-:func:`shieldkit.formal.learned.estimate_mdp` from collected transitions.
+:meth:`FiniteMDP.from_gymnasium`, :meth:`FiniteMDP.from_cliff_grid`; collected
+transitions give counts instead (:class:`shieldkit.formal.learned.TransitionCounts`).
 """
 
 from __future__ import annotations
@@ -76,9 +76,23 @@ class FiniteMDP:
                 f"({n * k}, {n + 2}) matrix (rows s * n_actions + a; states, FAIL, DONE)")
         matrix = sp.csr_matrix(matrix, dtype=np.float64)
         matrix.sum_duplicates()
+        if matrix.nnz:
+            bad = np.flatnonzero(~(np.isfinite(matrix.data) & (matrix.data >= 0)))
+            if len(bad):
+                raise InvalidInputError(f"transitions holds {matrix.data[bad[0]]!r}, expected "
+                                        f"finite probabilities >= 0")
+        unsafe = np.asarray(self.unsafe_states, dtype=bool)
+        if unsafe.shape == (n,) and unsafe.any():
+            # Entering an unsafe state is failure: its column's mass goes to FAIL.
+            coo = matrix.tocoo()
+            cols = coo.col.copy()
+            to_state = cols < n
+            into = np.zeros(len(cols), dtype=bool)
+            into[to_state] = unsafe[cols[to_state]]
+            cols[into] = n
+            matrix = sp.csr_matrix((coo.data, (coo.row, cols)), shape=matrix.shape)
+            matrix.sum_duplicates()
         matrix.sort_indices()
-        if matrix.nnz and (matrix.data.min() < 0 or not np.isfinite(matrix.data).all()):
-            raise InvalidInputError("transitions must hold finite probabilities >= 0")
         sums = np.asarray(matrix.sum(axis=1)).ravel()
         empty = np.diff(matrix.indptr) == 0
         bad = np.flatnonzero(~empty & (np.abs(sums - 1.0) > ROW_SUM_TOLERANCE))
@@ -87,7 +101,6 @@ class FiniteMDP:
             raise InvalidInputError(f"the outcome probabilities of state {s}, action {a} sum "
                                     f"to {sums[bad[0]]!r}, expected 1")
         available = np.asarray(self.available, dtype=bool)
-        unsafe = np.asarray(self.unsafe_states, dtype=bool)
         if available.shape != (n, k) or unsafe.shape != (n,):
             raise InvalidInputError(f"available and unsafe_states have shapes "
                                     f"{available.shape} and {unsafe.shape}, expected ({n}, "
@@ -102,7 +115,9 @@ class FiniteMDP:
         if initial is not None:
             initial = np.asarray(initial, dtype=np.float64)
             if initial.shape != (n,) or initial.min() < 0 or abs(initial.sum() - 1) > 1e-9:
-                raise InvalidInputError(f"initial must be a distribution over the {n} states")
+                raise InvalidInputError(
+                    f"initial == {initial.tolist()!r}, expected a distribution over the {n} "
+                    f"states (shape ({n},), entries >= 0 summing to 1)")
             initial.setflags(write=False)
         for array in (available, unsafe):
             array.setflags(write=False)
@@ -172,7 +187,9 @@ class FiniteMDP:
         if unsafe.shape != (n,):
             raise InvalidInputError(f"unsafe_states has shape {unsafe.shape}, expected ({n},)")
         if len(cols) and (cols.min() < 0 or cols.max() > n + 1):
-            raise InvalidInputError(f"outcome columns must be in [0, {n + 1}]")
+            bad = int(cols[(cols < 0) | (cols > n + 1)][0])
+            raise InvalidInputError(f"cols contains {bad}, expected outcome columns in "
+                                    f"[0, {n + 1}] (states, then FAIL {n}, then DONE {n + 1})")
         into_unsafe = np.zeros(len(cols), dtype=bool)
         states = cols < n
         into_unsafe[states] = unsafe[cols[states]]
@@ -212,6 +229,10 @@ class FiniteMDP:
             flags = None
             if unsafe_transitions is not None:
                 flag_matrix = sp.csr_matrix(unsafe_transitions, dtype=bool)
+                if flag_matrix.shape != matrix.shape:
+                    raise InvalidInputError(f"unsafe_transitions has shape "
+                                            f"{flag_matrix.shape}, expected {matrix.shape} "
+                                            f"(that of transitions)")
                 flags = np.asarray(flag_matrix[rows, cols]).ravel()
         else:
             dense = np.asarray(transitions, dtype=np.float64)
@@ -221,8 +242,13 @@ class FiniteMDP:
             n, k = dense.shape[0], dense.shape[1]
             s, a, s2 = np.nonzero(dense)
             rows, cols, probs = s * k + a, s2, dense[s, a, s2]
-            flags = (None if unsafe_transitions is None
-                     else np.asarray(unsafe_transitions, dtype=bool)[s, a, s2])
+            flags = None
+            if unsafe_transitions is not None:
+                flag_array = np.asarray(unsafe_transitions, dtype=bool)
+                if flag_array.shape != dense.shape:
+                    raise InvalidInputError(f"unsafe_transitions has shape {flag_array.shape}, "
+                                            f"expected {dense.shape} (that of transitions)")
+                flags = flag_array[s, a, s2]
         cols = np.asarray(cols, dtype=np.int64)
         if flags is not None:
             cols = np.where(flags, n, cols)
@@ -270,6 +296,11 @@ class FiniteMDP:
         if unsafe is not None and not callable(unsafe):
             raise InvalidInputError(f"unsafe == {unsafe!r}, must be a callable "
                                     f"(state, action, next_state, reward) -> bool")
+        unsafe_set = (np.zeros(n, dtype=bool) if unsafe_states is None
+                      else np.asarray(unsafe_states, dtype=bool))
+        if unsafe_set.shape != (n,):
+            raise InvalidInputError(f"unsafe_states has shape {unsafe_set.shape}, expected "
+                                    f"({n},)")
         rows, cols, probs = [], [], []
         for s in range(n):
             actions = table[s]
@@ -277,7 +308,8 @@ class FiniteMDP:
                 raise InvalidInputError(f"P[{s}] has {len(actions)} actions, P[0] has {k}")
             for a in range(k):
                 for prob, s2, reward, terminated in actions[a]:
-                    if unsafe is not None and unsafe(s, a, int(s2), float(reward)):
+                    if ((unsafe is not None and unsafe(s, a, int(s2), float(reward)))
+                            or unsafe_set[int(s2)]):  # entering an unsafe state: failure
                         col = n
                     elif terminated:
                         col = n + 1

@@ -45,6 +45,7 @@ def delta_shield(mdp: FiniteMDP, delta: float, horizon: int | None = None, *,
                  fallback: str | Fallback = "best", tol: float = TOLERANCE) -> Shield:
     """Permit ``a`` in ``s`` iff its least failure probability within ``horizon`` steps
     is at most ``delta`` (absolute probabilistic shield; per step)."""
+    delta = check_probability(delta, "delta")
     return Shield(MDPRiskPredictor(mdp, horizon, tol).fit(), threshold=delta,
                   fallback=fallback)
 
@@ -118,6 +119,7 @@ class RiskBudgetShield(Shield):
         self._v_list = self._v.tolist()
         self._available_rows = np.asarray(self._available, dtype=bool).tolist()
         self._n_states = len(self._q_rows)
+        self._n_actions = self._q.shape[1]
         self.budget: float | None = None
         self.episode_bound: float | None = None
         #: Steps whose executed action did not fit the budget (possible only when an
@@ -126,8 +128,9 @@ class RiskBudgetShield(Shield):
         self._pending: tuple[int, int] | None = None
 
     def _index(self, observation: Any) -> int:
-        if observation.__class__ is int and 0 <= observation < self._n_states:
-            return observation
+        if ((observation.__class__ is int or isinstance(observation, np.integer))
+                and 0 <= observation < self._n_states):
+            return int(observation)
         return int(self.features(observation)[0])  # type: ignore[misc]  # checks it
 
     def start_episode(self, observation: Any) -> None:
@@ -137,9 +140,7 @@ class RiskBudgetShield(Shield):
 
     def _budget_at(self, s: int) -> float:
         """The budget in ``s``: after the pending step into ``s``, if any."""
-        if self.budget is None:
-            raise InvalidInputError("call start_episode(first observation) before the "
-                                    "first decision of an episode")
+        self._require_budget()
         if self._pending is not None:
             prev, action = self._pending
             self._pending = None
@@ -181,6 +182,33 @@ class RiskBudgetShield(Shield):
                 self._q_rows[s])
         self._pending = (s, decision.action)
         return decision
+
+    def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
+                      preferences: Any = None, action_mask: Any = None):
+        """:meth:`decide` where ``permitted`` may remove permissions further; the executed
+        action is charged to the budget like any other."""
+        mask = np.asarray(permitted, dtype=bool)
+        if action_mask is not None:
+            mask = mask & self._check_mask(action_mask)
+        return self.decide(state, action, preferences, mask)
+
+    def score_observations(self, observations: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Risk bounds and the actions that fit the budget in force, for each observation
+        (a pending step's charge waits for the next :meth:`decide`)."""
+        budget = self._require_budget()
+        index = [self._index(obs) for obs in observations]
+        risk = self._q[index].reshape(-1, self._n_actions)
+        return risk, (risk <= budget) & self._available[index].reshape(risk.shape)
+
+    def score_batch(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`score_observations` of encoded states (one state index per row)."""
+        return self.score_observations(self._scorer.encode_batch(states)[:, 0].astype(int))
+
+    def _require_budget(self) -> float:
+        if self.budget is None:
+            raise InvalidInputError("call start_episode(first observation) before the "
+                                    "first decision of an episode")
+        return self.budget
 
     def decide_batch(self, *args: Any, **kwargs: Any):
         """Not available: a budget follows one episode (use :meth:`decide` per step)."""

@@ -238,10 +238,6 @@ def test_explicit_zero_probabilities_are_no_outcomes():
     assert winning_region(mdp).tolist() == [True, True, False]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "FiniteMDP's constructor does not route mass into an unsafe state's column to FAIL "
-    "(the builders do); the finite-horizon analysis and the graph search then count that "
-    "mass as safe while Storm (and the unbounded analysis) count it as failure"))
 def test_direct_constructor_mass_into_an_unsafe_state():
     matrix = sp.csr_matrix(np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]))
     mdp = FiniteMDP(2, 1, matrix, np.ones((2, 1), dtype=bool), np.array([False, True]))
