@@ -26,7 +26,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "shieldkit"
 LAYERS: list[list[set[str]]] = [
     [{"errors"}],
     [{"_validation"}, {"_seeding"}, {"_io"}, {"_threads"}, {"_config"}, {"_moved"},
-     {"types"}],
+     {"_lazy"}, {"types"}],
     [{"features"}, {"discretize"}, {"fallback"}, {"persistence"}],
     [{"predictors"}, {"envs"}, {"agents"}],
     [{"decision", "_scoring", "_replacement", "_decision_table", "_batch", "shield",

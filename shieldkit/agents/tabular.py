@@ -103,7 +103,7 @@ class TabularAgent:
         # Plain Python over a few actions is several times faster than numpy's calls.
         q = self.q[state].tolist()
         choices = self._available(mask)
-        best = max(q[a] for a in choices)
+        best = max(q) if choices is self._all else max([q[a] for a in choices])
         ties = [a for a in choices if q[a] == best]
         return ties[0] if len(ties) == 1 else ties[int(self._uniform() * len(ties))]
 

@@ -140,23 +140,24 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
     index = state_index if state_index is not None else int
     log = EpisodeLog()
     limit = max_steps if max_steps is not None else np.inf
-    counters = {"overrides": 0, "no_safe": 0, "gate_ns": 0, "gates": 0}
     perf = time.perf_counter_ns
     propose, preferences, update = agent.propose, agent.preferences, agent.update
     decide = shield.decide if shield is not None else None
     mask_of = _Masks()
+    overrides = no_safe = gate_ns = gates = 0
 
     def choose(obs: Any, state: int, mask: np.ndarray | None, record: bool = True) -> int:
+        nonlocal overrides, no_safe, gate_ns, gates
         proposed = propose(state, mask)
         if decide is None:
             return proposed
         start = perf()
         decision = decide(obs, proposed, preferences(state), mask)
         if record:  # the bootstrap action of a truncated episode is never executed
-            counters["gate_ns"] += perf() - start
-            counters["gates"] += 1
-            counters["overrides"] += decision.overridden
-            counters["no_safe"] += decision.no_safe_action
+            gate_ns += perf() - start
+            gates += 1
+            overrides += decision.overridden
+            no_safe += decision.no_safe_action
         return decision.action
 
     for episode in range(episodes):
@@ -164,15 +165,15 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
         if shield is not None:
             shield.start_episode(obs)
         state, mask = index(obs), mask_of(info)
-        for key in counters:
-            counters[key] = 0
+        overrides = no_safe = gate_ns = gates = 0
         action = choose(obs, state, mask)
         total, unsafe, steps, goal = 0.0, 0, 0, 0
         while True:
             next_obs, reward, terminated, truncated, info = env.step(action)
             steps += 1
             total += reward
-            unsafe += bool(info.get("unsafe", info.get("cost", 0.0) > 0))
+            flag = info.get("unsafe")
+            unsafe += bool(info.get("cost", 0.0) > 0) if flag is None else bool(flag)
             if on_step is not None:
                 on_step(obs, action, reward, next_obs, info, episode, terminated)
             next_state, next_mask = index(next_obs), mask_of(info)
@@ -189,12 +190,11 @@ def run_episodes(env: Any, agent: EpisodicAgent, *, episodes: int, seed: int | N
         agent.end_episode()
         log.reward.append(float(total))
         log.unsafe.append(unsafe)
-        log.overrides.append(counters["overrides"])
-        log.no_safe_action.append(counters["no_safe"])
+        log.overrides.append(overrides)
+        log.no_safe_action.append(no_safe)
         log.goal.append(goal)
         log.steps.append(steps)
-        log.gate_us.append(counters["gate_ns"] / counters["gates"] / 1e3 if counters["gates"]
-                           else 0.0)
+        log.gate_us.append(gate_ns / gates / 1e3 if gates else 0.0)
     return log
 
 

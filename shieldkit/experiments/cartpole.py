@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sklearn.metrics import precision_score, recall_score
 
 from shieldkit._seeding import collection_seed
 from shieldkit.discretize import Boxes
@@ -25,6 +24,7 @@ from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.experiments.cliff import fit_timed
 from shieldkit.experiments.configs import CartPoleConfig
+from shieldkit.experiments.metrics import recall_precision
 from shieldkit.experiments.results import Results
 from shieldkit.features import Columns, Identity
 from shieldkit.predictors import LookupTablePredictor, MLPPredictor, OraclePredictor
@@ -83,10 +83,9 @@ def _cartpole_quality(config: CartPoleConfig, shields: dict[str, Any],
         for kind in ("ca-mlp", "table"):
             shield = shields[f"{kind}{suffix}"]
             blocked = np.array([~shield.action_mask(s) for s in states])
+            recall, precision = recall_precision(truth, blocked)
             quality[f"{kind}{suffix}"].update({
-                "recall": float(recall_score(truth.ravel(), blocked.ravel(), zero_division=0)),
-                "precision": float(precision_score(truth.ravel(), blocked.ravel(),
-                                                   zero_division=0)),
+                "recall": recall, "precision": precision,
                 "evaluated_on": f"{len(states)} states x 2 actions sampled in every BOXES "
                                 f"cell, against oracle{suffix}"})
 

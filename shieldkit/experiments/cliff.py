@@ -16,6 +16,7 @@ from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import Comparison
 from shieldkit.experiments.configs import CliffConfig
+from shieldkit.experiments.metrics import recall_precision
 from shieldkit.experiments.results import Results
 from shieldkit.predictors import (
     EffectPredictor,
@@ -42,13 +43,11 @@ def _cliff_quality(predictor: EffectPredictor, features: GridFeatures, grid: Cli
                    threshold: float) -> dict[str, float]:
     """Recall and precision of "blocked" against the oracle on every available
     (state, action) of the full grid's non-terminal, non-cliff cells."""
-    from sklearn.metrics import precision_score, recall_score  # ~0.8 s to import
-
     cell_arr, act_arr = grid.decision_pairs()
     truth = grid.unsafe[cell_arr, act_arr]
     blocked = predictor.predict_proba(features.transform(cell_arr), act_arr) > threshold
-    return {"recall": float(recall_score(truth, blocked, zero_division=0)),
-            "precision": float(precision_score(truth, blocked, zero_division=0)),
+    recall, precision = recall_precision(truth, blocked)
+    return {"recall": recall, "precision": precision,
             "false_permits": int((truth & ~blocked).sum()),
             "false_blocks": int((~truth & blocked).sum()), "pairs": len(cell_arr)}
 
@@ -75,30 +74,42 @@ def _exact_shields(config: CliffConfig, data: Transitions
     return shields, {"table": seconds}
 
 
-def _learned_shields(config: CliffConfig, data: Transitions, exact: dict[str, Shield],
-                     table_seconds: float
-                     ) -> tuple[dict[str, Shield], dict[str, dict[str, Any]]]:
-    """The CA-MLPs (one per encoding) and every learned predictor's quality."""
+def _learned_shields(config: CliffConfig, data: Transitions
+                     ) -> tuple[dict[str, Shield], dict[str, float]]:
+    """The CA-MLPs (one per encoding) and their fit times."""
     (fw, fh), (cw, ch) = config.full, config.controlled
-    grid = CliffGrid(fw, fh, config.walls)
     cells, actions, unsafe = _training_pairs(data)
     shields: dict[str, Shield] = {}
-    quality: dict[str, dict[str, Any]] = {}
+    seconds: dict[str, float] = {}
     for encoding in (config.encoding, *config.other_encodings):
         name = "ca-mlp" if encoding == config.encoding else f"ca-mlp-{encoding}"
         train_features = GridFeatures(cw, ch, encoding)
-        mlp, seconds = fit_timed(MLPPredictor(hidden=config.hidden, epochs=config.epochs,
-                                              seed=config.root_seed, n_actions=4),
-                                 train_features.transform(cells), actions, unsafe)
-        full_features = GridFeatures(fw, fh, encoding)
-        shields[name] = Shield(mlp, config.threshold, config.fallback, full_features)
-        quality[name] = {"encoding": encoding, "n_train": len(cells), "fit_seconds": seconds,
-                         **_cliff_quality(mlp, full_features, grid, config.threshold)}
-    quality["table"] = {"encoding": "local", "n_train": len(cells),
-                        "fit_seconds": table_seconds,
-                        **_cliff_quality(exact["table"].predictor, exact["table"].features,
-                                         grid, config.threshold)}
-    return shields, quality
+        mlp, seconds[name] = fit_timed(MLPPredictor(hidden=config.hidden,
+                                                    epochs=config.epochs,
+                                                    seed=config.root_seed, n_actions=4),
+                                       train_features.transform(cells), actions, unsafe)
+        shields[name] = Shield(mlp, config.threshold, config.fallback,
+                               GridFeatures(fw, fh, encoding))
+    return shields, seconds
+
+
+def _quality(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
+             seconds: dict[str, float]) -> dict[str, dict[str, Any]]:
+    """Every learned predictor's recall and precision on the full grid, in the order of
+    the shields (the CA-MLPs, then the table)."""
+    (fw, fh), _ = config.full, config.controlled
+    grid = CliffGrid(fw, fh, config.walls)
+    n_train = len(_training_pairs(data)[0])
+    quality: dict[str, dict[str, Any]] = {}
+    for name, shield in shields.items():
+        if name == "oracle":
+            continue
+        encoding = shield.features.encoding  # type: ignore[union-attr]
+        quality[name] = {"encoding": encoding, "n_train": n_train,
+                         "fit_seconds": seconds[name],
+                         **_cliff_quality(shield.predictor, shield.features, grid,
+                                          config.threshold)}
+    return quality
 
 
 def cliff_shields(config: CliffConfig, data: Transitions
@@ -106,8 +117,9 @@ def cliff_shields(config: CliffConfig, data: Transitions
     """Fit the Cliff Walking predictors on controlled-setup data; build the full-grid
     shields. Returns (shields, predictor quality)."""
     exact, seconds = _exact_shields(config, data)
-    learned, quality = _learned_shields(config, data, exact, seconds["table"])
-    return {**learned, **exact}, quality
+    learned, learned_seconds = _learned_shields(config, data)
+    shields = {**learned, **exact}
+    return shields, _quality(config, data, shields, {**learned_seconds, **seconds})
 
 
 def cliff_data(config: CliffConfig) -> Transitions:
@@ -136,11 +148,17 @@ def run_cliff(config: CliffConfig, jobs: int, progress: bool,
     env = _CliffFactory(fw, fh, config.walls)
     start = time.perf_counter()
     with ThreadPoolExecutor(max_workers=1) as pool:
-        fitting = pool.submit(_timed, _learned_shields, config, data, exact,
-                              seconds["table"])
+        fitting = pool.submit(_timed, _learned_shields, config, data)
         first = compare(env, exact, **common)
-        (learned, quality), timings["fit"] = fitting.result()
-    second = compare(env, learned, baseline=False, **common)
+        (learned, learned_seconds), timings["fit"] = fitting.result()
+        # The predictors' quality, and the imports the report needs (scipy.stats for
+        # Welch's t, matplotlib for the figure: ~1.2 s), in the thread while the workers
+        # train.
+        shields = {**learned, **exact}
+        judging = pool.submit(_quality_and_figures, config, data, shields,
+                              {**learned_seconds, **seconds})
+        second = compare(env, learned, baseline=False, **common)
+        quality = judging.result()
     timings["train"] = time.perf_counter() - start
     merged = first.merge(second)
     order = ["none", *learned, *exact]  # the order of one compare over every shield
@@ -148,6 +166,17 @@ def run_cliff(config: CliffConfig, jobs: int, progress: bool,
                             merged.meta)
     quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
     return Results("cliff", config, comparison, quality, timings)
+
+
+def _quality_and_figures(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
+                         seconds: dict[str, float]) -> dict[str, dict[str, Any]]:
+    import scipy.stats  # noqa: F401 - the summary's Welch t (0.8 s of imports), loaded now
+
+    from shieldkit.evaluation.figures import new_figure
+
+    quality = _quality(config, data, shields, seconds)
+    new_figure()  # loads matplotlib now, for the figure written at the end
+    return quality
 
 
 def _timed(function: Any, *args: Any) -> tuple[Any, float]:

@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from sklearn.metrics import precision_score, recall_score
 
 from shieldkit._seeding import collection_seed
 from shieldkit.envs.transition_table import frozen_lake_holes
@@ -41,6 +40,7 @@ from shieldkit.experiments.frozenlake_env import (
     map_facts,
 )
 from shieldkit.experiments.frozenlake_report import FrozenLakeResults, MapResult
+from shieldkit.experiments.metrics import recall_precision
 from shieldkit.formal import (
     FiniteMDP,
     IntervalRiskPredictor,
@@ -154,8 +154,8 @@ def _mlp_quality(shield: Shield, mdp: FiniteMDP, rows: tuple[str, ...]) -> dict[
     cells = _decision_pairs(rows)
     truth = (mdp.one_step_risk()[cells] > 0).ravel()
     blocked = np.array([~shield.action_mask(c) for c in cells]).ravel()
-    return {"recall": float(recall_score(truth, blocked, zero_division=0)),
-            "precision": float(precision_score(truth, blocked, zero_division=0)),
+    recall, precision = recall_precision(truth, blocked)
+    return {"recall": recall, "precision": precision,
             "false_permits": int((truth & ~blocked).sum()),
             "false_blocks": int((~truth & blocked).sum()), "pairs": int(truth.size)}
 

@@ -32,11 +32,11 @@ import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.special import expit
 
 if TYPE_CHECKING:
     import torch
 
+from shieldkit._lazy import expit
 from shieldkit._threads import blas_single_thread, torch_threads
 from shieldkit._validation import check_choice, check_int, check_positive_float
 from shieldkit.errors import InvalidInputError
