@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,7 @@ from shieldkit.envs.cartpole import (
 )
 from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
+from shieldkit.evaluation.comparison import Comparison
 from shieldkit.experiments.cliff import fit_timed
 from shieldkit.experiments.configs import CartPoleConfig
 from shieldkit.experiments.metrics import recall_precision
@@ -117,24 +119,50 @@ def cartpole_data(config: CartPoleConfig) -> Transitions:
 
 def run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
                   checkpoint_dir: str | os.PathLike | None) -> Results:
+    """Collect, fit and compare. The predictors are fitted (and torch imported) in a
+    thread while the workers already train the agents that need no fitting (none and
+    the two oracles); results do not depend on this overlap."""
     timings = {}
     boxes = Boxes.paper_cartpole()
     start = time.perf_counter()
     data = cartpole_data(config)
     timings["collect"] = time.perf_counter() - start
+    oracles = {"oracle": _OracleFactory(config, horizon=None),
+               "oracle-h": _OracleFactory(config, horizon=config.horizon)}
+    common = dict(seeds=config.seeds, episodes=config.episodes, agent=config.agent,
+                  root_seed=config.root_seed, state_index=boxes.cell,
+                  n_states=boxes.n_cells, max_steps=config.max_steps, jobs=jobs,
+                  progress=progress, checkpoint_dir=checkpoint_dir,
+                  fingerprint=repr(config), meta={"env": "cartpole"})
+    env = _CartPoleFactory(config)
     start = time.perf_counter()
-    shields, quality = cartpole_shields(config, data)
-    timings["fit"] = time.perf_counter() - start
-    quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
-    start = time.perf_counter()
-    comparison = compare(
-        _CartPoleFactory(config), shields, seeds=config.seeds, episodes=config.episodes,
-        agent=config.agent, root_seed=config.root_seed, state_index=boxes.cell,
-        n_states=boxes.n_cells, max_steps=config.max_steps, jobs=jobs, progress=progress,
-        checkpoint_dir=checkpoint_dir, fingerprint=repr(config), meta={"env": "cartpole"},
-        first=("oracle-h",))  # its look-ahead makes its runs the longest
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        fitting = pool.submit(_fit_and_judge, config, data)
+        # oracle-h first: its look-ahead makes its runs the longest
+        first = compare(env, oracles, first=("oracle-h",), **common)
+        (shields, quality), timings["fit"] = fitting.result()
+        learned = {name: shield for name, shield in shields.items() if name not in oracles}
+        second = compare(env, learned, baseline=False, first=("ca-mlp",), **common)
     timings["train"] = time.perf_counter() - start
+    merged = first.merge(second)
+    order = ["none", *shields]  # the order of one compare over every shield
+    comparison = Comparison({name: merged.runs[name] for name in order}, merged.seeds,
+                            merged.meta)
+    quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
     return Results("cartpole", config, comparison, quality, timings)
+
+
+def _fit_and_judge(config: CartPoleConfig, data: Transitions
+                   ) -> tuple[tuple[dict[str, Any], dict[str, dict[str, Any]]], float]:
+    import scipy.stats  # noqa: F401 - the summary's Welch t (0.8 s of imports), loaded now
+
+    from shieldkit.evaluation.figures import new_figure
+
+    start = time.perf_counter()
+    fitted = cartpole_shields(config, data)
+    seconds = time.perf_counter() - start
+    new_figure()  # loads matplotlib now, for the figure written at the end
+    return fitted, seconds
 
 
 @dataclass(frozen=True)
