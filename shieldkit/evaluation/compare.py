@@ -104,7 +104,9 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
         shield name, seed, episodes, agent and ``max_steps``.
     backend : str, optional
         A joblib backend name (for example ``"ray"`` or ``"dask"`` once registered by
-        that engine) to run on a cluster; default: local processes.
+        that engine) to run on a cluster; default: local processes. A backend that
+        cannot stream results (Ray's) returns, and checkpoints, the runs only when all
+        have finished.
     meta : mapping, optional
         Stored in ``Comparison.meta``.
     first : sequence of str, optional
@@ -171,7 +173,12 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
             _collect(results, done, ckpt, key, bar)
         else:
             with parallel_backend(backend) if backend else contextlib.nullcontext():
-                parallel = Parallel(n_jobs=jobs, return_as="generator_unordered")
+                try:  # each run checkpointed as it finishes
+                    parallel = Parallel(n_jobs=jobs, return_as="generator_unordered")
+                except ValueError:
+                    # Backends without generators (Ray's): the runs arrive, and are
+                    # checkpointed, when the whole batch has finished.
+                    parallel = Parallel(n_jobs=jobs, return_as="list")
                 _collect(parallel(calls), done, ckpt, key, bar)
     finally:
         bar.close()
