@@ -3,6 +3,7 @@ arguments, through ``runpy`` so that ``if __name__ == "__main__"`` is exercised)
 
 from __future__ import annotations
 
+import importlib.util
 import runpy
 import sys
 from pathlib import Path
@@ -57,3 +58,13 @@ def test_maskable_learner(monkeypatch, capsys):
     run_example("maskable_learner.py", ["--timesteps", "128", "--n-steps", "64"],
                 monkeypatch)
     assert "0 falls, 0 shield interventions" in capsys.readouterr().out
+
+
+def test_formal_frozenlake(monkeypatch, capsys):
+    run_example("formal_frozenlake.py", ["--episodes", "60"], monkeypatch)
+    out = capsys.readouterr().out
+    assert "winning region: 0.0% of 60 random episodes fell" in out  # sure safety
+    if importlib.util.find_spec("stormpy") is not None:
+        assert "Storm, horizon 10: max |difference| over every (state, action) 0.0e+00" in out
+    none = float(out.split("none: ")[1].split("%")[0])
+    assert none > 50.0  # a random agent falls in most episodes without a shield

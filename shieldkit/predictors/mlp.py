@@ -5,7 +5,7 @@ torch: the weights are copied to float64 numpy arrays at the end of ``fit``, bec
 torch's per-call overhead (about 20 µs for one 4-190-1 pass on the development machine)
 would dominate a per-step shield.
 
-Two inference paths (see ``tests/benchmarks``, ``python -m shieldkit.bench``):
+Two inference paths (see ``python -m tests.benchmarks.report`` in the checkout):
 
 - one state, every action (``risk``, the shield's per-step query): float64, by a numba
   kernel (:mod:`shieldkit.predictors._mlp_kernel`, about 2 µs for the 4 actions of a

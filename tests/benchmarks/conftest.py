@@ -1,9 +1,9 @@
 """Shared fixtures for the gating micro-benchmarks.
 
-Every benchmark calls :func:`shieldkit.bench.measure`, which sets the pytest-benchmark
-group (rows of one group are compared with each other) and marks the group's baseline,
-so the report written by ``python -m shieldkit.bench`` can divide each median by the baseline
-measured in the same run. Under ``--benchmark-disable`` (the default in pyproject, how
+Every benchmark calls ``tests.benchmarks.constants.measure``, which sets the
+pytest-benchmark group (rows of one group are compared with each other) and marks the
+group's baseline, so the report written by ``python -m tests.benchmarks.report`` can divide
+each median by the baseline measured in the same run. Under ``--benchmark-disable`` (the default in pyproject, how
 CI runs them) every benchmarked function runs once, as a plain test.
 
 Data: the learned predictors are fitted on the paper's controlled Cliff Walking grid
