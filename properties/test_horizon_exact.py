@@ -201,6 +201,9 @@ def _config(**changes: Any) -> dict[str, Any]:
 #: unsafe at the horizon's last state (step 4) and "right" is saved: one step less and
 #: "left" looks safe.
 PINNED_EDGE = np.array([0.0, 0.0, 0.30, 0.5])
+#: Pinned (found by search): with the default backup and H = 3, "left" is safe for the
+#: H + 1 states and first unsafe one step later: a model looking one step too far flags it.
+PINNED_BEYOND = np.array([0.0, 0.0, 0.28, 0.64])
 
 
 def horizon_exact(model_cls: type = CartPoleHorizonModel, **given_settings: Any
@@ -209,6 +212,7 @@ def horizon_exact(model_cls: type = CartPoleHorizonModel, **given_settings: Any
     (config, state), compared with the rollouts."""
     @given(cases())
     @example((_config(), PINNED_EDGE))
+    @example((_config(), PINNED_BEYOND))
     @example((_config(horizon=0), PINNED_EDGE))
     @example((_config(kind="subclass"), PINNED_EDGE))  # the generic path, same answers
     @example((_config(setup="controlled", substeps=2, horizon=6, kind="cart-aware"),
