@@ -48,7 +48,11 @@ class TransitionCounts:
         if matrix.shape != (n_states * n_actions, n_states + 2):
             raise InvalidInputError(f"counts have shape {matrix.shape}, expected "
                                     f"({n_states * n_actions}, {n_states + 2})")
-        self.matrix = sp.csr_matrix(matrix, dtype=np.float64)
+        self.matrix = sp.csr_matrix(matrix, dtype=np.float64, copy=True)
+        # One stored entry per observed outcome: the observed support counts entries, and
+        # scipy 1.13 keeps the duplicates of a matrix built from (data, (row, col)).
+        self.matrix.sum_duplicates()
+        self.matrix.eliminate_zeros()
 
     @classmethod
     def from_transitions(cls, n_states: int, n_actions: int, states: Any, actions: Any,

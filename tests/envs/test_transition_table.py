@@ -132,9 +132,17 @@ def check_unsafe_probability(env, tolerance, model_cls=TransitionTableModel):
                                       err_msg=f"state {state}")
 
 
-def slippery(desc=None, success_rate=1 / 3):
+def slippery(desc=None, success_rate=None):
+    """Slippery FrozenLake; ``success_rate`` (not in gymnasium 1.2) other than the
+    default 1/3 skips the test on an older gymnasium."""
     kwargs = {} if desc is None else {"desc": desc}
-    return gym.make("FrozenLake-v1", is_slippery=True, success_rate=success_rate, **kwargs)
+    if success_rate is None:
+        return gym.make("FrozenLake-v1", is_slippery=True, **kwargs)
+    try:
+        return gym.make("FrozenLake-v1", is_slippery=True, success_rate=success_rate,
+                        **kwargs)
+    except TypeError:
+        pytest.skip("this gymnasium's FrozenLake has no success_rate")
 
 
 LAKES = {

@@ -248,3 +248,15 @@ def test_a_shield_on_a_learned_model():
     assert shield.is_precomputed and shield.stats.predictor_failures == 0
     np.testing.assert_array_equal(predictor.predict_proba(np.array([[0.0], [1.0]]), [0, 1]),
                                   risk[[0, 1], [0, 1]])
+
+
+def test_duplicate_entries_count_as_one_observed_outcome():
+    """A count matrix with duplicate stored entries (what scipy 1.13 builds from (data,
+    (row, col)) with repeated pairs) has the observed support of its distinct outcomes."""
+    indptr, indices = np.array([0, 3, 3]), np.array([0, 0, 1])  # row 0: outcome 0 twice
+    matrix = sp.csr_matrix((np.ones(3), indices, indptr), shape=(2, 3))
+    assert not matrix.has_canonical_format
+    counts = TransitionCounts(1, 2, matrix)
+    assert counts.visits.tolist() == [[3.0, 0.0]]
+    expected = math.sqrt(2.0 / 3 * (2 * math.log(2) + math.log(1 / 0.05)))
+    assert counts.radius(0.05, "observed")[0] == pytest.approx(expected, rel=1e-12)
