@@ -164,7 +164,7 @@ class DecisionTable:
             row = _Row(_readonly(risk_row.copy()), _readonly(mask_row.copy()), every_action)
             self._rows[obs] = row
             self.entries[obs] = _entry(row, self.n_actions)
-        self.masked: dict[tuple[Any, tuple[int, ...], bytes], dict[int, Any]] = {}
+        self.masked: dict[tuple[Any, bytes], dict[int, Any]] = {}
 
     def row(self, observation: Any) -> _Row:
         """The row of an observation (KeyError if unknown)."""
@@ -209,6 +209,7 @@ class DecisionTable:
         fixed, rejected = None, False
         if not row.candidates:  # nothing permitted: the same answer whatever the fallback
             action = no_safe_replacement(proposed, row.available, row.risk_values)
+            assert action is not None  # a table holds valid risks only: never all NaN
             fixed = make_decision(action, proposed, row.risk, row.permitted,
                                   action != proposed, True)
         elif self._precompute_fallback:
@@ -222,7 +223,7 @@ class DecisionTable:
                 answer = None
             action = checked_answer(answer, row.candidates)
             rejected = action is None
-            if rejected:
+            if action is None:
                 action = least_risky_of(row.candidates, row.risk_values)
             fixed = make_decision(action, proposed, row.risk, row.permitted, True, False)
         blocked = entry[proposed] = _Blocked(row, proposed, fixed, rejected)

@@ -13,7 +13,7 @@ default"), and the decision is flagged.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -99,7 +99,7 @@ class Replacer:
         if few and candidates:
             # The fallback's fast answer on Python values when the preferences are a plain
             # array; anything else takes the full path below, which checks everything.
-            prefs = None
+            prefs: list[float] | Literal[False] | None = None  # False: take the full path
             if preferences is not None and self._uses_preferences:
                 prefs = (preferences.tolist() if preferences.__class__ is np.ndarray
                          and preferences.shape == self._preference_shape else False)

@@ -21,7 +21,7 @@ def check_random_state(seed: object) -> np.random.Generator:
     if isinstance(seed, np.random.Generator):
         return seed
     if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
-        return np.random.default_rng(seed)
+        return np.random.default_rng(None if seed is None else int(seed))
     raise InvalidInputError(f"seed == {seed!r}, must be None, an int or a numpy Generator")
 
 

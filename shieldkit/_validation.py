@@ -50,7 +50,7 @@ def check_choice(value: object, name: str, choices: tuple[str, ...]) -> str:
     """Return ``value`` if it is one of ``choices``, or raise naming ``name``."""
     if value not in choices:
         raise InvalidInputError(f"{name} == {value!r}, must be one of {choices}")
-    return value  # type: ignore[return-value]
+    return value
 
 
 def check_states(states: object, *, n_features: int | None = None,

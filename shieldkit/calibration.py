@@ -24,7 +24,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +33,9 @@ from shieldkit.decision import permitted as permitted_by_rule
 from shieldkit.errors import InvalidInputError, ShieldkitError
 from shieldkit.evaluation.figures import new_figure, save_png
 from shieldkit.verification.oracle import oracle_labels
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["CalibrationReport", "NoThresholdError", "calibration_report", "choose_threshold",
            "false_permit_rate", "markdown_table", "oracle_labels", "reliability_plot"]
@@ -259,7 +262,8 @@ def choose_threshold(predictor: Any, states: Any, actions: Any, unsafe_truth: An
 
 # ---------------------------------------------------------------------- figure
 def reliability_plot(reports: CalibrationReport | Mapping[str, CalibrationReport],
-                     path: str | os.PathLike | None = None, *, title: str | None = None):
+                     path: str | os.PathLike | None = None, *, title: str | None = None
+                     ) -> Figure:
     """Reliability diagram: fraction unsafe against mean risk per bin, one line per
     report, with the diagonal of perfect calibration and a histogram of the risks.
     Uses matplotlib's Agg canvas (no display); saves a PNG to ``path`` when given and

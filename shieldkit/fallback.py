@@ -118,12 +118,14 @@ class BestPreferred(Fallback):
     precomputable = True
     uses_preferences = True
 
-    def choose(self, state, proposed, risk, permitted, preferences):
+    def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
+               preferences: np.ndarray | None) -> int:
         if preferences is None:
             return least_risky(risk, permitted)
         return int(np.argmax(np.where(permitted, preferences, -np.inf)))
 
-    def choose_fast(self, proposed, candidates, risk, preferences):
+    def choose_fast(self, proposed: int, candidates: Sequence[int], risk: Sequence[float],
+                    preferences: Sequence[float] | None) -> int:
         if preferences is None:
             return min(candidates, key=risk.__getitem__)  # the first of equal minima
         best = candidates[0]
@@ -149,11 +151,13 @@ class RandomPermitted(Fallback):
         self.seed = seed
         self.reseed(seed)
 
-    def choose(self, state, proposed, risk, permitted, preferences):
+    def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
+               preferences: np.ndarray | None) -> int:
         choices = np.flatnonzero(permitted)
         return int(choices[int(self._uniform() * len(choices))])
 
-    def choose_fast(self, proposed, candidates, risk, preferences):
+    def choose_fast(self, proposed: int, candidates: Sequence[int], risk: Sequence[float],
+                    preferences: Sequence[float] | None) -> int:
         return candidates[int(self._uniform() * len(candidates))]  # the same draws
 
     def reseed(self, seed: int | None) -> None:
@@ -163,7 +167,7 @@ class RandomPermitted(Fallback):
         # Generator.integers (0.1.0 drew with integers, so its choices differ).
         self._uniform = UniformStream(check_random_state(seed)).next
 
-    def to_config(self):
+    def to_config(self) -> dict[str, Any]:
         return {"seed": self.seed}
 
 
@@ -173,10 +177,12 @@ class LeastRisky(Fallback):
     name = "least-risky"
     precomputable = True
 
-    def choose(self, state, proposed, risk, permitted, preferences):
+    def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
+               preferences: np.ndarray | None) -> int:
         return least_risky(risk, permitted)
 
-    def choose_fast(self, proposed, candidates, risk, preferences):
+    def choose_fast(self, proposed: int, candidates: Sequence[int], risk: Sequence[float],
+                    preferences: Sequence[float] | None) -> int:
         return min(candidates, key=risk.__getitem__)  # the first of equal minima
 
 
@@ -195,13 +201,15 @@ class FixedAction(Fallback):
     def __init__(self, action: int):
         self.action = check_int(action, "action", min_value=0)
 
-    def choose(self, state, proposed, risk, permitted, preferences):
+    def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
+               preferences: np.ndarray | None) -> int:
         return self.action
 
-    def choose_fast(self, proposed, candidates, risk, preferences):
+    def choose_fast(self, proposed: int, candidates: Sequence[int], risk: Sequence[float],
+                    preferences: Sequence[float] | None) -> int:
         return self.action
 
-    def to_config(self):
+    def to_config(self) -> dict[str, Any]:
         return {"action": self.action}
 
 
@@ -219,7 +227,8 @@ class UserFallback(Fallback):
             raise InvalidInputError(f"function == {function!r}, must be callable")
         self.function = function
 
-    def choose(self, state, proposed, risk, permitted, preferences):
+    def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
+               preferences: np.ndarray | None) -> int:
         return self.function(state, proposed, risk.copy(), permitted.copy())
 
     def to_config(self) -> dict[str, Any]:

@@ -48,7 +48,7 @@ class FeatureMap(ABC):
         return cls(**config)
 
     def __eq__(self, other: object) -> bool:
-        return type(self) is type(other) and self.to_config() == other.to_config()  # type: ignore[attr-defined]
+        return type(self) is type(other) and self.to_config() == other.to_config()
 
     def __hash__(self) -> int:
         return hash((type(self).__name__, repr(sorted(self.to_config().items()))))
@@ -102,7 +102,7 @@ class Columns(FeatureMap):
 
 
 class DiscreteIndex(FeatureMap):
-    """A discrete observation ``0 .. n - 1`` as one feature: its index (as a float).
+    """A discrete observation ``0, ..., n - 1`` as one feature: its index (as a float).
 
     An observation may be an int or a one-element array (the index as a feature vector).
     """

@@ -48,8 +48,10 @@ def write_archive(path: str | os.PathLike, header: dict[str, Any],
                    "arrays": {name: {"shape": list(a.shape), "dtype": a.dtype.str}
                               for name, a in arrays.items()}}
     header_bytes = np.frombuffer(json.dumps(full_header, sort_keys=True).encode(), np.uint8)
-    atomic_write(path, lambda handle: np.savez(handle, **{_HEADER_KEY: header_bytes},
-                                               **arrays))
+    # Any: otherwise mypy matches a dict of arrays unpacked into savez against allow_pickle.
+    head: dict[str, Any] = {_HEADER_KEY: header_bytes}
+    named: dict[str, Any] = arrays
+    atomic_write(path, lambda handle: np.savez(handle, **head, **named))
     return path
 
 

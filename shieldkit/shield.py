@@ -10,7 +10,7 @@ proposal through the fallback; preemptive use, :meth:`Shield.action_mask` and
 One predictor call scores every action of a state. Over a finite observation space (a
 feature map with ``n_observations``, or a predictor whose states are indices, such as an
 oracle on a transition table) the shield scores every (observation, action) once when it
-is built and answers each decision from that table (:mod:`shieldkit._decision_table`).
+is built and answers each decision from that table (``shieldkit._decision_table``).
 The table's answers are the predictor's batch answers; for the MLP they differ from its
 single-state ones by up to about 1e-7 (float32 batches), so only a risk within that
 distance of the threshold can be decided differently by the two paths.
@@ -73,6 +73,21 @@ class Shield:
     ----------
     stats : ShieldStats
         Counters of decisions, overrides, no-safe-action events and failures.
+
+    Examples
+    --------
+    An exact shield for Cliff Walking: in cell 25 (row 2, column 1), down (2) falls.
+
+    >>> import gymnasium as gym
+    >>> from shieldkit import OraclePredictor, Shield
+    >>> from shieldkit.envs import TransitionTableModel, cliff_fall
+    >>> model = TransitionTableModel.from_env(gym.make("CliffWalking-v1"), cliff_fall)
+    >>> shield = Shield(OraclePredictor(model))
+    >>> shield.action_mask(25)
+    array([ True,  True, False,  True])
+    >>> decision = shield.decide(25, action=2)
+    >>> decision.action, decision.overridden
+    (0, True)
     """
 
     def __init__(self, predictor: EffectPredictor, threshold: float = 0.7,
@@ -452,10 +467,13 @@ def load_shield(path: str | os.PathLike, fallback: str | Fallback | FallbackCall
     """
     header, arrays = read_archive(path, kind="shield")
     predictor = EffectPredictor.from_header(header["predictor"], arrays)
+    # type-abstract: rebuild checks a class with issubclass(obj, base), never builds base.
     features = (None if header["features"] is None
-                else _config.rebuild(header["features"], base=FeatureMap, what="features"))
+                else _config.rebuild(header["features"], base=FeatureMap,  # type: ignore[type-abstract]
+                                     what="features"))
     if fallback is None:
-        fallback = _config.rebuild(header["fallback"], base=Fallback, what="fallback")
+        fallback = _config.rebuild(header["fallback"], base=Fallback,  # type: ignore[type-abstract]
+                                   what="fallback")
     return Shield(predictor, threshold=header["threshold"], fallback=fallback,
                   features=features, precompute=header.get("precompute", True))
 

@@ -117,6 +117,9 @@ class TabularAgent:
         if terminated:
             target = reward
         elif self._sarsa:
+            if next_action is None:  # q[s, None] is a row: numpy's error would not say why
+                raise InvalidInputError("next_action is None on a step that did not terminate; "
+                                        "SARSA bootstraps from the next action")
             target = reward + self._gamma * q[next_state, next_action]
         else:
             row = q[next_state]

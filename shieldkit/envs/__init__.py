@@ -29,7 +29,7 @@ from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall, fr
 
 MAX_EPISODE_STEPS = 100
 
-_IDS = {
+_IDS: dict[str, tuple[str, dict[str, Any]]] = {
     "shieldkit/CliffWalking-v0": ("shieldkit.envs.cliff_walking:CliffWalkingEnv",
                                   {"width": 12, "height": 4}),
     "shieldkit/CliffWalkingControlled-v0": ("shieldkit.envs.cliff_walking:CliffWalkingEnv",

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -292,7 +292,8 @@ class CliffWalkingEnv(gym.Env):
     - v0: initial version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"], "render_fps": 4}
+    # Not a ClassVar: gym.Env declares an instance variable, which a ClassVar cannot override.
+    metadata: dict[str, Any] = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(self, width: int = 12, height: int = 4, walls: str = "blocked",
                  render_mode: str | None = None):
@@ -308,13 +309,14 @@ class CliffWalkingEnv(gym.Env):
                              if walls == "blocked" else None)
         self.cell = self.grid.start
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None
+              ) -> tuple[int, dict[str, Any]]:
         super().reset(seed=seed)
         self.cell = self.grid.start
         return self.cell, {"unsafe": False, "cost": 0.0,
                            "action_mask": self._masks[self.cell].copy()}
 
-    def step(self, action):
+    def step(self, action: int | np.integer) -> tuple[int, float, bool, bool, dict[str, Any]]:
         # An int check instead of action_space.contains, which costs more than the step.
         if ((action.__class__ is not int and not isinstance(action, np.integer))
                 or not 0 <= action < 4):
@@ -344,7 +346,7 @@ class CliffWalkingEnv(gym.Env):
         """The exact safety model of this grid (for the oracle)."""
         return CliffWalkingModel(self.grid.width, self.grid.height, self.grid.walls)
 
-    def render(self):
+    def render(self) -> str | None:
         if self.render_mode != "ansi":
             return None
         rows = []

@@ -14,7 +14,7 @@ import hashlib
 import json
 import numbers
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,7 @@ def _make_env(env: Any) -> gym.Env:
 def _run_one(env: Any, name: str, spec: ShieldSpec, seed: int, episodes: int,
              agent: AgentConfig, state_index: Any, n_states: int | None,
              max_steps: int | None) -> tuple[str, int, dict[str, list]]:
+    shield: Shield | None
     if isinstance(spec, Shield):
         # Every run gets its own copy, in one process or many, so that a shield with state
         # (a random fallback's generator, counters) gives the same runs for any `jobs`.
@@ -188,7 +189,9 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
     return Comparison(runs, seed_list, dict(meta or {}))
 
 
-def _collect(results, done, ckpt, key, bar) -> None:
+def _collect(results: Iterable[tuple[str, int, dict[str, list]]],
+             done: dict[tuple[str, int], dict[str, list]], ckpt: Path | None, key: str,
+             bar: Any) -> None:
     for name, seed, log in results:
         done[(name, seed)] = log
         if ckpt is not None:

@@ -15,13 +15,16 @@ import os
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shieldkit._io import atomic_write, jsonable
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.figures import plot_curves
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: The name of the unshielded runs.
 BASELINE = "none"
@@ -161,7 +164,8 @@ class Comparison:
         return Comparison(runs, seeds, {**self.meta, **other.meta})
 
     def plot(self, path: str | os.PathLike | None = None, *, window: int = 10,
-             metrics: Sequence[str] = ("reward", "unsafe"), title: str | None = None):
+             metrics: Sequence[str] = ("reward", "unsafe"), title: str | None = None
+             ) -> Figure:
         """Learning curves like the paper's Fig. 5 and 6: mean over seeds with a min-max
         band, each smoothed by a moving average of ``window`` episodes. Returns the
         matplotlib figure (drawn on the Agg canvas; the user's backend is left alone);

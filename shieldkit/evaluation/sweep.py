@@ -29,7 +29,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.compare import compare
@@ -73,7 +73,12 @@ class _PerSeed:
     point: tuple[tuple[str, Any], ...]
 
     def __call__(self, seed: int) -> Shield:
-        return self.make(seed=seed, **dict(self.point))
+        shield = self.make(seed=seed, **dict(self.point))
+        if not isinstance(shield, Shield):
+            raise InvalidInputError(
+                f"make_shield(seed={seed}, **{dict(self.point)}) returned {shield!r}: with "
+                f"per_seed=True it must return the Shield itself (not a factory)")
+        return shield
 
 
 def _register_backend(backend: str | None) -> None:
@@ -111,7 +116,8 @@ def sweep(env: Any, make_shield: Callable[..., Shield | Callable[[int], Shield]]
         predictor shared by several thresholds yourself, e.g. ``functools.cache``), or,
         with ``per_seed=True``, as ``make(seed=seed, **point)`` in the worker of each
         run (fitting then runs in parallel, and each seed gets its own predictor).
-        It may also return a factory ``seed -> Shield``.
+        Without ``per_seed`` it may also return a factory ``seed -> Shield`` (called in
+        the worker of each run); with it, the Shield itself.
     grid : mapping ``{axis: values}`` or list of points
         See :func:`grid_points`.
     seeds : int or list of int, default 10
@@ -147,7 +153,9 @@ def sweep(env: Any, make_shield: Callable[..., Shield | Callable[[int], Shield]]
         if label == BASELINE or label in specs:
             raise InvalidInputError(f"shield name {label!r} of grid point {point} is "
                                     f"{'reserved' if label == BASELINE else 'not unique'}")
-        specs[label] = (_PerSeed(make_shield, tuple(point.items())) if per_seed
+        # With per_seed, make_shield(seed=..., **point) is the Shield (never a factory).
+        specs[label] = (_PerSeed(cast(Callable[..., Shield], make_shield),
+                                 tuple(point.items())) if per_seed
                         else make_shield(**point))
         described[label] = point
     _register_backend(backend)

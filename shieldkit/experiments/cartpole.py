@@ -129,6 +129,7 @@ def run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
     timings["collect"] = time.perf_counter() - start
     oracles = {"oracle": _OracleFactory(config, horizon=None),
                "oracle-h": _OracleFactory(config, horizon=config.horizon)}
+    common: dict[str, Any]  # compare's keywords, each of its own type
     common = dict(seeds=config.seeds, episodes=config.episodes, agent=config.agent,
                   root_seed=config.root_seed, state_index=boxes.cell,
                   n_states=boxes.n_cells, max_steps=config.max_steps, jobs=jobs,

@@ -27,8 +27,8 @@ from shieldkit.predictors import (
 from shieldkit.shield import Shield
 
 
-def fit_timed(predictor: EffectPredictor, states, actions, unsafe) -> tuple[EffectPredictor,
-                                                                                float]:
+def fit_timed(predictor: EffectPredictor, states: Any, actions: Any, unsafe: Any
+              ) -> tuple[EffectPredictor, float]:
     start = time.perf_counter()
     predictor.fit(states, actions, unsafe)
     return predictor, time.perf_counter() - start
@@ -104,10 +104,11 @@ def _quality(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
     for name, shield in shields.items():
         if name == "oracle":
             continue
-        encoding = shield.features.encoding  # type: ignore[union-attr]
-        quality[name] = {"encoding": encoding, "n_train": n_train,
+        features = shield.features
+        assert isinstance(features, GridFeatures)  # every learned cliff shield encodes cells
+        quality[name] = {"encoding": features.encoding, "n_train": n_train,
                          "fit_seconds": seconds[name],
-                         **_cliff_quality(shield.predictor, shield.features, grid,
+                         **_cliff_quality(shield.predictor, features, grid,
                                           config.threshold)}
     return quality
 
@@ -141,6 +142,7 @@ def run_cliff(config: CliffConfig, jobs: int, progress: bool,
     data = cliff_data(config)
     timings["collect"] = time.perf_counter() - start
     exact, seconds = _exact_shields(config, data)
+    common: dict[str, Any]  # compare's keywords, each of its own type
     common = dict(seeds=config.seeds, episodes=config.episodes, agent=config.agent,
                   root_seed=config.root_seed, max_steps=config.max_steps, jobs=jobs,
                   progress=progress, checkpoint_dir=checkpoint_dir,

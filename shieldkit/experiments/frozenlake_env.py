@@ -96,7 +96,7 @@ class ControlledFrozenLake(FrozenLakeEnv):
         self._holes = (flat == "H").tolist()
         self.start = int(np.flatnonzero(flat == "S")[0])
 
-    def step(self, action: int):
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = super().step(action)
         fell = self._holes[obs]
         if fell:

@@ -16,14 +16,18 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shieldkit._io import atomic_write, jsonable
 from shieldkit.evaluation.comparison import BASELINE, Comparison
 from shieldkit.evaluation.figures import new_figure, save_png
+from shieldkit.experiments.configs import FrozenLakeConfig
 from shieldkit.experiments.results import Results
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: The shields drawn in the learning curves (one delta, budget and learned shield of
 #: each kind are added, see :func:`_pick`): all of them would hide each other.
@@ -64,7 +68,7 @@ class MapResult:
         episode are 0 or 1), its min and max over seeds, ``falls_per_agent``, ``goal``,
         ``reward``, ``reward_last10``, Welch's t of falls and reward against none,
         overrides and no-safe-action decisions per episode, the shield's ``bound`` and
-        ``beyond_bound`` (:func:`_beyond`)."""
+        ``beyond_bound`` (``_beyond``)."""
         s = self.comparison.summary()
         out = {}
         for name in self.comparison.shields:
@@ -99,6 +103,7 @@ class FrozenLakeResults(Results):
     is the first (main) map's, ``maps`` holds every map's :class:`MapResult`, and
     ``predictors`` is keyed ``"<map>/<predictor>"``."""
 
+    config: FrozenLakeConfig  # narrows Results.config; the field keeps its place
     maps: dict[str, MapResult] = field(default_factory=dict)
 
     def paper_comparison(self) -> list[dict[str, Any]]:
@@ -371,7 +376,7 @@ def _series(r: MapResult, prefix: str) -> tuple[np.ndarray, list[np.ndarray]]:
     return x, ys
 
 
-def plot_risk_bound(results: FrozenLakeResults):
+def plot_risk_bound(results: FrozenLakeResults) -> Figure:
     """Risk bound (delta or budget, x) against reward and fall rate (y), one column per
     map: per-step delta-shields, risk budgets and learned shields as mean and min-max
     over agents; the other shields as horizontal lines; on the fall panel the

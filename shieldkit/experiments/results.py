@@ -12,7 +12,7 @@ from typing import Any
 
 from shieldkit._io import atomic_write, jsonable
 from shieldkit.evaluation.comparison import Comparison
-from shieldkit.experiments.configs import PAPER, CartPoleConfig, CliffConfig
+from shieldkit.experiments.configs import PAPER, CartPoleConfig, CliffConfig, FrozenLakeConfig
 
 
 @dataclass
@@ -34,7 +34,7 @@ class Results:
     """
 
     env: str
-    config: CliffConfig | CartPoleConfig
+    config: CliffConfig | CartPoleConfig | FrozenLakeConfig
     comparison: Comparison
     predictors: dict[str, dict[str, Any]]
     timings: dict[str, float]

@@ -9,11 +9,12 @@ product (once per process); otherwise the public product is used, with the same 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
 
-_private: Callable[..., None] | bool | None = None
+_private: Callable[..., None] | Literal[False] | None = None
 
 
 def _load_private() -> Callable[..., None] | None:

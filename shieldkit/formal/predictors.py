@@ -9,7 +9,7 @@ at the first question.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -65,7 +65,7 @@ class _MDPPredictor(EffectPredictor):
         return table
 
     def fit(self, states: Any = None, actions: Any = None, unsafe: Any = None
-            ) -> _MDPPredictor:
+            ) -> Self:
         """Run the analysis now (it needs no data; arguments are ignored); returns self."""
         self.risk_table_  # noqa: B018 - computes and caches the table
         return self
@@ -91,7 +91,7 @@ class _MDPPredictor(EffectPredictor):
         raise PersistenceError(f"{type(self).__name__} is not saved: rebuild it from its "
                                f"FiniteMDP (the analysis takes milliseconds)")
 
-    def __deepcopy__(self, memo: dict) -> _MDPPredictor:
+    def __deepcopy__(self, memo: dict) -> Self:
         # The MDP and the read-only table are immutable: copies share them.
         other = type(self).__new__(type(self))
         other.__dict__.update(self.__dict__)

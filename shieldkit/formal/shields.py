@@ -8,7 +8,7 @@ winning region          from a winning state the unsafe set is never  every step
 delta (absolute)        every permitted action has least failure      per step
                         probability <= delta within the horizon
 relative (lambda)       every permitted action keeps >= lambda of     per step
-                        the best action's probability of staying safe
+                        the best one's probability of staying safe
 risk budget             P(the episode reaches the unsafe set) <=      the whole episode
                         delta, whatever the agent proposes
 ======================  ============================================  ==================
@@ -23,12 +23,13 @@ with the model's confidence ``1 - alpha``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from shieldkit._decision_table import make_decision
 from shieldkit._validation import check_probability
+from shieldkit.decision import Decision
 from shieldkit.errors import InvalidInputError
 from shieldkit.fallback import Fallback
 from shieldkit.formal.analysis import TOLERANCE
@@ -140,16 +141,16 @@ class RiskBudgetShield(Shield):
 
     def _budget_at(self, s: int) -> float:
         """The budget in ``s``: after the pending step into ``s``, if any."""
-        self._require_budget()
+        budget = self._require_budget()
         if self._pending is not None:
             prev, action = self._pending
             self._pending = None
-            slack = self.budget - self._q_rows[prev][action]
+            slack = budget - self._q_rows[prev][action]
             if slack < 0.0:
                 self.overdrafts += 1
                 slack = 0.0
-            self.budget = min(1.0, self._v_list[s] + slack)
-        return self.budget
+            self.budget = budget = min(1.0, self._v_list[s] + slack)
+        return budget
 
     def _mask(self, s: int, budget: float) -> np.ndarray:
         """The actions of ``s`` that fit ``budget`` (read-only, shared between equal masks)."""
@@ -162,7 +163,7 @@ class RiskBudgetShield(Shield):
         return self._q[s], self._mask(s, self._budget_at(s))
 
     def decide(self, state: Any, action: int, preferences: Any = None,
-               action_mask: Any = None):
+               action_mask: Any = None) -> Decision:
         """As :meth:`Shield.decide`, against the remaining budget; the executed action's
         bound is charged to the budget at the next decision."""
         if action.__class__ is not int or not 0 <= action < self._n_actions:
@@ -184,7 +185,7 @@ class RiskBudgetShield(Shield):
         return decision
 
     def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
-                      preferences: Any = None, action_mask: Any = None):
+                      preferences: Any = None, action_mask: Any = None) -> Decision:
         """:meth:`decide` where ``permitted`` may remove permissions further; the executed
         action is charged to the budget like any other."""
         mask = np.asarray(permitted, dtype=bool)
@@ -210,7 +211,7 @@ class RiskBudgetShield(Shield):
                                     "first decision of an episode")
         return self.budget
 
-    def decide_batch(self, *args: Any, **kwargs: Any):
+    def decide_batch(self, *args: Any, **kwargs: Any) -> NoReturn:
         """Not available: a budget follows one episode (use :meth:`decide` per step)."""
         raise InvalidInputError("a RiskBudgetShield decides one episode's steps in order; "
                                 "decide_batch would mix episodes")

@@ -31,9 +31,16 @@ meets ``inf * 0``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numba
 import numpy as np
+
+if TYPE_CHECKING:
+    from numba.core.dispatcher import Dispatcher
+
+_F = TypeVar("_F", bound=Callable[..., object])
 
 # Cody-Waite split of ln 2 (fdlibm's constants): n * _LN2_HI is exact for |n| < 2**11.
 _LN2_HI = 6.93147180369123816490e-01
@@ -47,15 +54,15 @@ _C3, _C4, _C5, _C6, _C7, _C8, _C9, _C10, _C11, _C12, _C13 = (
 # "numpy" error model: a float division by zero gives inf instead of raising, so there is
 # no check whose branch keeps LLVM from vectorising the divisions (none here can see a
 # zero denominator anyway).
-_KERNEL_OPTIONS = {"nogil": True, "boundscheck": False, "error_model": "numpy"}
+_KERNEL_OPTIONS: dict[str, Any] = {"nogil": True, "boundscheck": False, "error_model": "numpy"}
 
 
-def _jit(signature: str, fastmath: set[str]):
+def _jit(signature: str, fastmath: set[str]) -> Callable[[_F], Dispatcher[_F]]:
     """``numba.njit`` compiling ``signature`` at once (at this module's import, the first
     single-state query), cached on disk when numba finds a writable cache directory:
     measured on the 2-core machine, 1.4 s to compile, 0.24 s to load from the cache, plus
     0.14 s to import numba (2 to 2.5 times that while the machine was busy)."""
-    def decorate(function):
+    def decorate(function: _F) -> Dispatcher[_F]:
         try:
             return numba.njit(signature, cache=True, fastmath=fastmath,
                               **_KERNEL_OPTIONS)(function)

@@ -18,7 +18,7 @@ import inspect
 import os
 from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
@@ -62,6 +62,9 @@ class EffectPredictor(ABC):
     #: Size of a finite observation space ``0 .. n - 1`` the predictor's states index,
     #: or None. A shield without a feature map then precomputes every decision.
     n_observations: ClassVar[int | None] = None
+    # Learned by fit; models that need no data answer them with read-only properties.
+    n_features_in_: int
+    n_actions_: int
     known_unsafe_: KnownUnsafePairs | None = None
 
     # ----------------------------------------------------------------- backend hooks
@@ -93,7 +96,7 @@ class EffectPredictor(ABC):
         return {}
 
     # ----------------------------------------------------------------- public API
-    def fit(self, states: Any, actions: Any, unsafe: Any) -> EffectPredictor:
+    def fit(self, states: Any, actions: Any, unsafe: Any) -> Self:
         """Learn P(unsafe | state, action) from labelled transitions.
 
         Parameters
@@ -229,7 +232,7 @@ class EffectPredictor(ABC):
         With ``deep=True``, parameters of nested objects that have ``get_params``
         themselves (a scikit-learn estimator) are included as ``name__param``.
         """
-        params = {}
+        params: dict[str, Any] = {}
         for name in self._get_param_names():
             value = getattr(self, name)
             if deep and hasattr(value, "get_params") and not isinstance(value, type):
@@ -237,7 +240,7 @@ class EffectPredictor(ABC):
             params[name] = value
         return params
 
-    def set_params(self, **params: Any) -> EffectPredictor:
+    def set_params(self, **params: Any) -> Self:
         """Set constructor parameters (``name`` or nested ``name__param``); returns self.
 
         Learned attributes are kept until the next :meth:`fit`, as in scikit-learn.
@@ -271,10 +274,12 @@ class EffectPredictor(ABC):
     def from_header(cls, header: dict[str, Any], arrays: dict[str, np.ndarray]
                     ) -> EffectPredictor:
         """Rebuild a predictor from :meth:`to_header` output (used by :func:`load_predictor`)."""
-        return serialization.from_header(header, arrays, base=EffectPredictor)
+        # An abstract base is fine: it is only checked with issubclass, never instantiated.
+        return serialization.from_header(
+            header, arrays, base=EffectPredictor)  # type: ignore[type-abstract]
 
     @classmethod
-    def from_config(cls, config: dict[str, Any]) -> EffectPredictor:
+    def from_config(cls, config: dict[str, Any]) -> Self:
         return cls(**serialization.params_from_config(config))
 
     def save(self, path: str | os.PathLike) -> Path:

@@ -158,7 +158,8 @@ class KnownUnsafePairs:
         result[cand[_rows_equal(self._states_ext[rows], states[cand])]] = True
         return result
 
-    def _contains_sorted(self, states, actions, keys, index, result) -> None:
+    def _contains_sorted(self, states: np.ndarray, actions: np.ndarray, keys: np.ndarray,
+                         index: np.ndarray, result: np.ndarray) -> None:
         """``contains`` for the rows ``index`` whose bucket holds several known states."""
         sorted_keys = self._sorted_keys
         pos = np.searchsorted(sorted_keys, keys[index])

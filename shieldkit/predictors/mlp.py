@@ -8,7 +8,7 @@ would dominate a per-step shield.
 Two inference paths (see ``python -m tests.benchmarks.report`` in the checkout):
 
 - one state, every action (``risk``, the shield's per-step query): float64, by a numba
-  kernel (:mod:`shieldkit.predictors._mlp_kernel`, about 2 µs for the 4 actions of a
+  kernel (``shieldkit.predictors._mlp_kernel``, about 2 µs for the 4 actions of a
   4-190-1 network) loaded at the first such query, never at import: that query pays
   about 1.5 s to compile, 0.4 s from numba's disk cache, numba's import included (2 to
   2.5 times that on a busy machine; :func:`inference_kernel` pays it ahead). Without

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 
@@ -50,12 +50,13 @@ class OraclePredictor(EffectPredictor):
     def __init__(self, model: SafetyModel):
         self.model = model
 
+    # Read-only overrides of fit's attributes: this fit never assigns them.
     @property
-    def n_features_in_(self) -> int:
+    def n_features_in_(self) -> int:  # type: ignore[override]
         return self._model_attr("n_features")
 
     @property
-    def n_actions_(self) -> int:
+    def n_actions_(self) -> int:  # type: ignore[override]
         return self._model_attr("n_actions")
 
     @property
@@ -78,7 +79,7 @@ class OraclePredictor(EffectPredictor):
         return int(value)
 
     def fit(self, states: Any = None, actions: Any = None, unsafe: Any = None
-            ) -> OraclePredictor:
+            ) -> Self:
         """No-op (the oracle needs no data); checks the model and returns self."""
         self._model_attr("n_actions")
         return self

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,6 +18,9 @@ from shieldkit import _config
 from shieldkit.errors import PersistenceError
 from shieldkit.persistence import read_archive, write_archive
 from shieldkit.predictors.known_unsafe import KnownUnsafePairs
+
+if TYPE_CHECKING:
+    from shieldkit.predictors.base import EffectPredictor
 
 _KNOWN_STATES, _KNOWN_MASKS = "known_unsafe_states", "known_unsafe_masks"
 
@@ -63,7 +66,8 @@ def to_header(predictor: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return header, arrays
 
 
-def from_header(header: dict[str, Any], arrays: dict[str, np.ndarray], *, base: type) -> Any:
+def from_header(header: dict[str, Any], arrays: dict[str, np.ndarray], *,
+                base: type[EffectPredictor]) -> Any:
     """Rebuild a predictor (an instance of ``base``) from :func:`to_header` output."""
     try:
         return _from_header(header, arrays, base)
@@ -75,7 +79,8 @@ def from_header(header: dict[str, Any], arrays: dict[str, np.ndarray], *, base: 
             f"cannot restore predictor {backend!r}: {type(exc).__name__}: {exc}") from None
 
 
-def _from_header(header: dict[str, Any], arrays: dict[str, np.ndarray], base: type) -> Any:
+def _from_header(header: dict[str, Any], arrays: dict[str, np.ndarray],
+                 base: type[EffectPredictor]) -> Any:
     predictor = _config.rebuild({"class": header["backend"], "config": header["params"]},
                                 base=base, what="backend")
     n_features, n_actions = int(header["n_features_in"]), int(header["n_actions"])
@@ -92,7 +97,7 @@ def _from_header(header: dict[str, Any], arrays: dict[str, np.ndarray], base: ty
     predictor.n_features_in_, predictor.n_actions_ = n_features, n_actions
     if (known_states is None) != (known_masks is None):
         raise ValueError(f"{_KNOWN_STATES} and {_KNOWN_MASKS} must be saved together")
-    if known_states is not None:
+    if known_states is not None and known_masks is not None:  # both or neither, see above
         if (known_states.ndim != 2 or known_masks.ndim != 2
                 or known_states.shape[0] != known_masks.shape[0]
                 or known_states.shape[1] != n_features or known_masks.shape[1] != n_actions):

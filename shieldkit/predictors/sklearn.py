@@ -42,7 +42,7 @@ class SklearnPredictor(EffectPredictor):
             raise InvalidInputError(f"estimator == {self.estimator!r} has no predict_proba")
         if unsafe.all() or not unsafe.any():
             # One class only: most classifiers refuse to fit; the answer is that class.
-            self.constant_ = float(unsafe[0])
+            self.constant_: float | None = float(unsafe[0])
             self.estimator_ = None
             return
         from sklearn.base import clone  # imported here: scikit-learn costs ~0.9 s to load

@@ -86,11 +86,11 @@ def assert_matches_oracle(shield: Shield, oracle: Any, states: Iterable[Any], *,
     ----------
     shield : Shield
     oracle : Shield, SafetyModel or callable
-        See :func:`shieldkit.verify.as_oracle`: an oracle shield (its permitted mask is the
+        See :func:`shieldkit.verification.as_oracle`: an oracle shield (its permitted mask is the
         truth), a model with ``unsafe_actions(state)``, or ``state -> unsafe mask``.
     states : iterable of observations
     actions : optional
-        Which actions to compare, as in :func:`shieldkit.verify.verify`.
+        Which actions to compare, as in :func:`shieldkit.verification.verify`.
 
     Raises
     ------

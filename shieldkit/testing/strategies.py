@@ -3,7 +3,7 @@ transitions (from a dataset or a safety model)."""
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from hypothesis import strategies as st
@@ -23,7 +23,7 @@ class LabelledTransition(NamedTuple):
     unsafe: bool
 
 
-def _bounded_floats(low: float, high: float, width: int) -> SearchStrategy[float]:
+def _bounded_floats(low: float, high: float, width: Literal[32, 64]) -> SearchStrategy[float]:
     return st.floats(min_value=low, max_value=high, allow_nan=False, allow_infinity=False,
                      width=width)
 
@@ -64,7 +64,7 @@ def states(space_or_bounds: Any, *, unbounded: float = 10.0) -> SearchStrategy[A
     try:
         from gymnasium import spaces
     except ImportError:  # pragma: no cover - gymnasium is a dependency
-        spaces = None
+        spaces = None  # type: ignore[assignment]  # the optional-import idiom
     if spaces is not None and isinstance(space_or_bounds, spaces.Discrete):
         start, n = int(space_or_bounds.start), int(space_or_bounds.n)
         return st.integers(start, start + n - 1)
@@ -95,7 +95,7 @@ def _box(low: np.ndarray, high: np.ndarray, dtype: np.dtype) -> SearchStrategy[n
         i = int(np.flatnonzero((low > high).reshape(-1))[0])
         raise InvalidInputError(f"low[{i}] == {low.reshape(-1)[i]!r} > high[{i}] == "
                                 f"{high.reshape(-1)[i]!r}, expected low <= high")
-    width = 32 if dtype == np.float32 else 64
+    width: Literal[32, 64] = 32 if dtype == np.float32 else 64
     if width == 32:  # the bounds themselves must be float32-representable
         low32, high32 = low.astype(np.float32), high.astype(np.float32)
         low = np.where(low32 < low, np.nextafter(low32, np.float32(np.inf)), low32)
@@ -107,7 +107,7 @@ def _box(low: np.ndarray, high: np.ndarray, dtype: np.dtype) -> SearchStrategy[n
 
 
 def actions(n_actions: Any) -> SearchStrategy[int]:
-    """Action indices ``0 .. n_actions - 1`` (an int, or a ``Discrete`` action space).
+    """Action indices ``0, ..., n_actions - 1`` (an int, or a ``Discrete`` action space).
 
     Examples
     --------

@@ -9,7 +9,7 @@ training loops, collection and comparisons count unsafe steps (for example Gymna
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 
@@ -41,14 +41,15 @@ class LabelUnsafe(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                      "(state, action, next_state, reward) -> bool")
         self._obs: Any = None
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = obs
         info.setdefault("unsafe", False)
         info.setdefault("cost", 0.0)
         return obs, info
 
-    def step(self, action: Any):
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         step_cost(info, self.unsafe, self._obs, action, next_obs, reward)
         info.setdefault("unsafe", info["cost"] > 0)

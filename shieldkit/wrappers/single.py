@@ -5,25 +5,11 @@ a blocked proposal) and exposes ``action_masks()`` for learners that choose amon
 permitted actions beforehand (preemptive use, sb3-contrib's ``MaskablePPO`` convention).
 Each step reports the decision in ``info["shield"]`` and a safety cost in
 ``info["cost"]`` (Safety-Gymnasium's convention: 1.0 for an unsafe step, else 0.0).
-
-Example
--------
->>> import gymnasium as gym
->>> from shieldkit import OraclePredictor, Shield
->>> from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall
->>> from shieldkit.wrappers import ShieldWrapper
->>> env = gym.make("CliffWalking-v1")
->>> shield = Shield(OraclePredictor(TransitionTableModel.from_env(env, cliff_fall)))
->>> env = ShieldWrapper(env, shield, unsafe=cliff_fall)
->>> obs, info = env.reset(seed=0)
->>> obs, reward, terminated, truncated, info = env.step(1)  # right, into the cliff
->>> info["shield"]["proposed"], info["shield"]["executed"], info["cost"]
-(1, 0, 0.0)
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -40,8 +26,9 @@ from shieldkit.wrappers._common import (
 )
 
 
+# reward: what the env returned (Gymnasium types it SupportsFloat), passed on unconverted.
 def step_cost(info: dict[str, Any], unsafe: UnsafePredicate | None, obs: Any, action: int,
-              next_obs: Any, reward: float) -> None:
+              next_obs: Any, reward: Any) -> None:
     """Add ``info["cost"]`` (and ``info["unsafe"]``) to one step's info unless the
     environment reports a cost: from ``info["unsafe"]``, else the predicate, else 0."""
     if "cost" in info:
@@ -80,9 +67,9 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         probabilities): the "best" fallback then executes the learner's most preferred
         permitted action instead of the least risky one.
 
-    Info
-    ----
-    Every ``step`` adds:
+    Notes
+    -----
+    Every ``step`` adds to ``info``:
 
     - ``info["shield"]``: a dict with ``proposed`` (int), ``executed`` (int), ``risk``
       (array (n_actions,), the predicted P(unsafe) of every action in the observation
@@ -97,6 +84,20 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     When the environment reports ``info["action_mask"]`` (1 = available, Gymnasium's
     convention) on reset and step, unavailable actions are never permitted nor executed
     by the shield's fallback.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> from shieldkit import OraclePredictor, Shield
+    >>> from shieldkit.envs.transition_table import TransitionTableModel, cliff_fall
+    >>> from shieldkit.wrappers import ShieldWrapper
+    >>> env = gym.make("CliffWalking-v1")
+    >>> shield = Shield(OraclePredictor(TransitionTableModel.from_env(env, cliff_fall)))
+    >>> env = ShieldWrapper(env, shield, unsafe=cliff_fall)
+    >>> obs, info = env.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = env.step(1)  # right, into the cliff
+    >>> info["shield"]["proposed"], info["shield"]["executed"], info["cost"]
+    (1, 0, 0.0)
     """
 
     def __init__(self, env: gym.Env, shield: Shield, *, unsafe: UnsafePredicate | None = None,
@@ -118,7 +119,8 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._needs_reset = True
         self._last_decision: Decision | None = None
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.shield.start_episode(obs)
         self._obs = obs
@@ -128,7 +130,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._last_decision = None
         return obs, info
 
-    def step(self, action: Any):
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise gym.error.ResetNeeded("Cannot call ShieldWrapper.step before reset()")
         obs = self._obs

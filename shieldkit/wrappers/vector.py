@@ -64,8 +64,8 @@ class VectorShieldWrapper(VectorWrapper):
         The learner's preferences for the batch of observations (for the "best"
         fallback).
 
-    Info
-    ----
+    Notes
+    -----
     ``info["shield"]`` holds arrays over sub-environments: ``proposed``, ``executed``
     (int64, (num_envs,)), ``risk`` (float64, (num_envs, n_actions); NaN in autoreset
     rows), ``intervened``, ``no_safe_action``, ``autoreset`` (bool, (num_envs,));
@@ -149,10 +149,11 @@ class VectorShieldWrapper(VectorWrapper):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | list[int] | None = None,
-              options: dict[str, Any] | None = None):
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         # Read before the call: Gymnasium's vector envs pop "reset_mask" from options.
         reset_mask = None if options is None else options.get("reset_mask")
-        obs, info = self.env.reset(seed=seed, options=options)
+        # VectorEnv.reset is typed seed: int | None; Sync/AsyncVectorEnv take a list too.
+        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
         if reset_mask is not None and self.autoreset_mode == AutoresetMode.DISABLED:
             rows = np.asarray(reset_mask, dtype=bool)
             self._autoreset[rows] = False
@@ -165,7 +166,8 @@ class VectorShieldWrapper(VectorWrapper):
         self._needs_reset = False
         return obs, info
 
-    def step(self, actions: Any):
+    def step(self, actions: Any
+             ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._needs_reset:
             raise gym.error.ResetNeeded("Cannot call VectorShieldWrapper.step before reset()")
         proposed = np.asarray(actions)
@@ -176,14 +178,15 @@ class VectorShieldWrapper(VectorWrapper):
         decided = self._decided()
         obs = self._obs
         prefs = None if self.preferences is None else self.preferences(obs)
+        scores = self._score()
         batch = self.shield.decide_batch(
-            obs, proposed, preferences=prefs, decided=decided, scores=self._score(),
+            obs, proposed, preferences=prefs, decided=decided, scores=scores,
             action_masks=self._env_mask if self._has_env_mask else None)
         executed = batch.action
         autoreset = ~batch.decided
         next_obs, rewards, terminations, truncations, info = self.env.step(executed)
         info["shield"] = {"proposed": batch.proposed, "executed": executed,
-                          "risk": self._scores[0], "intervened": batch.overridden,
+                          "risk": scores[0], "intervened": batch.overridden,
                           "no_safe_action": batch.no_safe_action, "autoreset": autoreset}
         info["_shield"] = np.ones(self.num_envs, dtype=bool)
         if "cost" not in info:

@@ -3,8 +3,9 @@
 Every benchmark calls ``tests.benchmarks.constants.measure``, which sets the
 pytest-benchmark group (rows of one group are compared with each other) and marks the
 group's baseline, so the report written by ``python -m tests.benchmarks.report`` can divide
-each median by the baseline measured in the same run. Under ``--benchmark-disable`` (the default in pyproject, how
-CI runs them) every benchmarked function runs once, as a plain test.
+each median by the baseline measured in the same run. Under ``--benchmark-disable`` (the
+default in pyproject, how CI runs them) every benchmarked function runs once, as a plain
+test.
 
 Data: the learned predictors are fitted on the paper's controlled Cliff Walking grid
 (6x4, every available (cell, action) pair of a non-cliff, non-goal cell, labelled by the

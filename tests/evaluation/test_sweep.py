@@ -128,3 +128,17 @@ def test_sweep_on_ray_local_mode():
         _same_runs(on_ray, sweep(ENV, make_shield, grid, jobs=1, **TINY))
     finally:
         ray.shutdown()
+
+
+def _factory_of_oracle(threshold: float, seed: int | None = None):
+    return lambda s: make_oracle(threshold, s)
+
+
+def test_per_seed_make_must_return_the_shield():
+    with pytest.raises(InvalidInputError, match=r"per_seed=True it must return the Shield"):
+        sweep(ENV, _factory_of_oracle, {"threshold": [0.7]}, per_seed=True, jobs=1, **TINY)
+
+
+def test_without_per_seed_make_may_return_a_factory():
+    runs = sweep(ENV, _factory_of_oracle, {"threshold": [0.7]}, jobs=1, **TINY)
+    assert runs.metric("threshold=0.7", "unsafe").shape == (2, 2)

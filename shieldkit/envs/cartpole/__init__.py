@@ -15,7 +15,7 @@ The package holds, one concept a module:
 * :mod:`~shieldkit.envs.cartpole.engine`: one pymunk space whose step is a pure function
   of ``(state, action)``, exact to the bit (why and how: its docstring), on pymunk's
   public API or a fast raw path;
-* :mod:`~shieldkit.envs.cartpole._chipmunk`: that raw path, every use of pymunk's
+* ``_chipmunk``: that raw path, every use of pymunk's
   private internals, behind a version-checked import and a once-per-process self-check;
 * :mod:`~shieldkit.envs.cartpole.sim`: :class:`CartPoleSim`, the raw simulator
   (``get_state``/``set_state``/``step``/``peek``), shared by the environment, the oracle

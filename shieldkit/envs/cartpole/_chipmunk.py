@@ -91,7 +91,7 @@ def load() -> str | None:
 
 def _raw_views(
     cart: pymunk.Body, pole: pymunk.Body, constraints: Sequence[pymunk.Constraint]
-) -> tuple[memoryview, ...]:
+) -> tuple[memoryview[float], ...]:
     """Views (float64 words) of the cart, pole, rail, hinge and crib (if any) structs."""
     sizes = (_BODY_WORDS, _BODY_WORDS, _GROOVE_JACC + 2, _PIVOT_JACC + 2, _LIMIT_JACC + 1)
     ptrs = (cart._body, pole._body, *(c._constraint for c in constraints))

@@ -28,7 +28,7 @@ it, so the *public path* (pymunk's public API only) removes the joints from the 
 adds freshly constructed ``GrooveJoint``/``PivotJoint``/``RotaryLimitJoint`` objects
 (a new joint starts with zero impulse) in the same order (the solver's order affects
 rounding), sets the bodies through their properties and calls ``Space.step``. The *raw
-path* (:mod:`shieldkit.envs.cartpole._chipmunk`) writes the same words straight into
+path* (``shieldkit.envs.cartpole._chipmunk``) writes the same words straight into
 Chipmunk's structs. Both give, bit for bit, what a freshly built space gives (the tests
 check it, and the raw path's self-check checks it against the public path once per
 process). The raw path is taken when pymunk's private module imports, its version is in
@@ -38,7 +38,7 @@ environment forces the public path, silently.
 
 With one substep the next angle is Gymnasium's Euler update to the last bit (Chipmunk
 moves positions with the old velocity before any constraint acts), checked once per
-process by :func:`_euler_angle_ok` against builds that fuse the multiply-add.
+process by ``_euler_angle_ok()`` against builds that fuse the multiply-add.
 
 Speed (this machine, pymunk 7.4.0 / Munk2D 2.4.1, ``substeps=1``, both paths timed
 interleaved in one run): one ``advance`` takes ~1.4 µs on the raw path (full setup; 1.5
@@ -237,8 +237,8 @@ class _Engine:
 def raw_path_status() -> tuple[bool, str]:
     """Whether the raw Chipmunk path is usable in this process, and if not why.
 
-    Computed once per process: :func:`_chipmunk.load` (version range and private
-    import), then :func:`_chipmunk.check_raw_layout`. :data:`PUBLIC_ENV` is not
+    Computed once per process: ``_chipmunk.load()`` (version range and private
+    import), then ``_chipmunk.check_raw_layout()``. :data:`PUBLIC_ENV` is not
     consulted here.
 
     Returns

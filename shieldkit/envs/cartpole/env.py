@@ -12,7 +12,7 @@ rotation -- within ``CRIB_TOLERANCE`` = 0.1 rad. Speed
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -101,7 +101,8 @@ class CartPoleEnv(gym.Env):
       (``paper/contextual-affordance-safe-exploration.txt``).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 50}
+    # Not a ClassVar: gym.Env declares an instance variable, which a ClassVar cannot override.
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 50}  # noqa: RUF012
 
     def __init__(
         self,

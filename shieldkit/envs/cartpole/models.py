@@ -284,4 +284,3 @@ class CartPoleHorizonModel:
                 del memo[next(iter(memo))]
             memo[trajectory[0]] = (first_unsafe, trajectory)
         return first_unsafe != 0
-

@@ -9,7 +9,7 @@ action)``; look-ahead runs on a second engine, so that it leaves the bodies show
 Fidelity (this machine, pymunk 7.4.0 / Munk2D 2.4.1, ``substeps=1``)
 ----------------------------------------------------------------------
 * One step from the same state as Gymnasium's ``CartPole-v1`` (Euler), over 2000 random
-  states with |theta| < 0.8 rad and |velocities| < 3: ``x`` and ``theta`` are identical
+  states with ``|theta| < 0.8`` rad and ``|velocities| < 3``: ``x`` and ``theta`` are identical
   (max difference 0.0: pymunk integrates positions with the old velocity, as Gymnasium's
   Euler does); ``x_dot`` differs by at most 1.5e-03 m/s and ``theta_dot`` by at most
   2.1e-02 rad/s (pymunk evaluates the constraint forces at the updated configuration
@@ -283,5 +283,3 @@ class CartPoleSim:
             return theta
         theta = (theta + math.pi) % _TWO_PI - math.pi
         return theta - _TWO_PI if theta >= math.pi else theta
-
-
