@@ -1,4 +1,5 @@
 """Compare four shields on Cliff Walking and plot their learning curves.
+=====================================================================
 
 The shields (the paper's CA-MLP on local features, the same MLP on absolute (row,
 column) features, a lookup table and the exact oracle) are fitted on transitions from
@@ -25,7 +26,7 @@ def make_full_env() -> CliffWalkingEnv:
 
 
 def main(argv: list[str] | None = None) -> Comparison:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--seeds", type=int, default=3, help="agents per shield")
     parser.add_argument("--episodes", type=int, default=60, help="episodes per agent")
     parser.add_argument("--max-steps", type=int, default=100, help="steps per episode")

@@ -1,4 +1,5 @@
 """Write your own effect predictor: a k-nearest-neighbours estimate of P(unsafe).
+==============================================================================
 
 A backend subclasses ``EffectPredictor`` and implements two hooks, ``_fit`` and
 ``_predict_proba``, on validated arrays; the base class validates input and output,
@@ -69,7 +70,7 @@ class NearestNeighbourPredictor(EffectPredictor):
 
 
 def main(argv: list[str] | None = None) -> dict[str, int]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--k", type=int, default=3, help="neighbours")
     parser.add_argument("--episodes", type=int, default=30, help="collection episodes")
     args = parser.parse_args(argv)

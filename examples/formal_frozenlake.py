@@ -1,4 +1,5 @@
 """Formal shields on FrozenLake: computed from the model, each with its own guarantee.
+===================================================================================
 
 Build the finite MDP of Gymnasium's slippery ``FrozenLake-v1`` (8x8) from its transition
 table, then gate a uniformly random agent with three shields computed from it:
@@ -48,7 +49,7 @@ def fall_rate(env: gym.Env, episodes: int, seed: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--episodes", type=int, default=500, help="episodes per shield")
     parser.add_argument("--delta", type=float, default=0.2, help="risk bound")
     parser.add_argument("--seed", type=int, default=0)

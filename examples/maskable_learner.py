@@ -1,4 +1,5 @@
 """Use the shield's action mask with a maskable learner: sb3-contrib's ``MaskablePPO``.
+====================================================================================
 
 ``ShieldWrapper.action_masks()`` is the method ``MaskablePPO`` calls before each
 action: the learner samples only among the actions the shield permits (preemptive use),
@@ -45,7 +46,7 @@ class CostCounter(gym.Wrapper):
 
 
 def main(argv: list[str] | None = None) -> dict[str, float] | None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--timesteps", type=int, default=2048, help="training steps")
     parser.add_argument("--n-steps", type=int, default=256, help="PPO rollout length")
     args = parser.parse_args(argv)

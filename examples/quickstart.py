@@ -1,4 +1,5 @@
 """Quick start: learn a shield in a small, safer grid and use it in the full one.
+==============================================================================
 
 Collect transitions in the paper's controlled 6x4 Cliff Walking with a very random
 policy, fit a contextual-affordance MLP on them, and gate a random agent in the full
@@ -34,7 +35,7 @@ def run_random(env: gym.Env, steps: int, seed: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--steps", type=int, default=2000, help="random steps to run")
     parser.add_argument("--epochs", type=int, default=300, help="MLP training epochs")
     args = parser.parse_args(argv)

@@ -1,4 +1,5 @@
 """Testing your own effect predictor with ``shieldkit.testing``.
+=============================================================
 
 Run it with::
 

@@ -1,4 +1,5 @@
 """Shield an environment shieldkit did not write: Gymnasium's own ``CliffWalking-v1``.
+===================================================================================
 
 The oracle comes from the environment's transition table (``env.unwrapped.P``) and a
 predicate on each outcome. The table sends a step into the cliff straight back to the
@@ -35,7 +36,7 @@ def random_falls(env: gym.Env, steps: int, seed: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> dict[str, int]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--steps", type=int, default=5000, help="random steps")
     parser.add_argument("--num-envs", type=int, default=4, help="sub-environments")
     args = parser.parse_args(argv)

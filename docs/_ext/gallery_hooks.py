@@ -1,0 +1,75 @@
+"""sphinx-gallery hooks for ``examples/`` (named by string in ``conf.py``, so that the
+configuration stays picklable).
+
+- :func:`reset_argv`: the command-line arguments each example runs with in the gallery
+  (``sys.argv[1:]``; the examples parse them with argparse in ``main``).
+- :func:`png_scraper`: shieldkit draws its figures on a ``matplotlib.figure.Figure`` with
+  the Agg canvas and saves them as PNG files, never through pyplot, so sphinx-gallery's
+  matplotlib scraper does not see them. The gallery gives each example that writes a
+  figure an ``--out`` path in a directory of its own; after each code block this scraper
+  moves the PNG files found there into the gallery's images.
+- :class:`ExampleOrder`: the order of the examples on the gallery page.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from sphinx_gallery.scrapers import figure_rst
+
+#: Where the examples write their figures during a build: one directory per example.
+FIGURES = Path(tempfile.gettempdir()) / "shieldkit-gallery-figures"
+
+#: Arguments per example (file name -> sys.argv[1:]); ``{figures}`` is replaced by the
+#: example's figure directory. Examples not listed run with their defaults.
+ARGUMENTS = {
+    "compare_cliff.py": ["--out", "{figures}/compare_cliff.png"],
+    # MaskablePPO's default 2048 steps take about 15 s; 256 show the same thing.
+    "maskable_learner.py": ["--timesteps", "256", "--n-steps", "64"],
+}
+
+#: The gallery's order: from the first shield to the formal ones.
+ORDER = ("quickstart.py", "compare_cliff.py", "custom_predictor.py",
+         "wrap_gymnasium_env.py", "formal_frozenlake.py", "maskable_learner.py",
+         "test_my_predictor.py")
+
+
+def _figures(src_file: str) -> Path:
+    return FIGURES / Path(src_file).stem
+
+
+def reset_argv(gallery_conf: dict[str, Any], script_vars: dict[str, Any]) -> list[str]:
+    src_file = script_vars["src_file"]
+    figures = _figures(src_file)
+    shutil.rmtree(figures, ignore_errors=True)
+    figures.mkdir(parents=True)
+    args = ARGUMENTS.get(Path(src_file).name, [])
+    return [arg.replace("{figures}", str(figures)) for arg in args]
+
+
+def png_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[str, Any],
+                **kwargs: Any) -> str:
+    figures = _figures(block_vars["src_file"])
+    images = []
+    for png in sorted(figures.glob("*.png")) if figures.is_dir() else []:
+        image_path = next(block_vars["image_path_iterator"])
+        shutil.move(png, image_path)
+        images.append(image_path)
+    return figure_rst(images, gallery_conf["src_dir"])
+
+
+class ExampleOrder:
+    """Sort key of sphinx-gallery's ``within_subsection_order``."""
+
+    def __init__(self, src_dir: str) -> None:
+        self.src_dir = src_dir
+
+    def __call__(self, filename: str) -> tuple[int, str]:
+        name = Path(filename).name
+        return (ORDER.index(name) if name in ORDER else len(ORDER), name)
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__}>"
