@@ -40,4 +40,8 @@ def test_the_test_command_is_what_ci_runs():
     assert "pip install -e . && shieldkit reproduce cliff --out runs/cliff" in commands
     test_command = next(c for c in commands if "pytest" in c)
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    assert f"python -m {test_command}" in ci  # CI spells pip as python -m pip
+    install, run = test_command.split(" && ")
+    # CI runs the two halves as timed steps, in this order, and spells pip as python -m pip.
+    steps = [line for line in ci.splitlines() if line.startswith("step ")]
+    assert steps[0].endswith(f"python -m {install}")
+    assert steps[1].endswith(f" {run}")
