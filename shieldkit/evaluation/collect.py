@@ -10,6 +10,7 @@ import numpy as np
 
 from shieldkit._validation import check_int, check_probability
 from shieldkit.agents.tabular import AgentConfig, TabularAgent
+from shieldkit.evaluation.dataset import horizon_labels
 from shieldkit.evaluation.episodes import run_episodes, table_rows
 
 
@@ -42,20 +43,47 @@ class Transitions:
     def __len__(self) -> int:
         return len(self.actions)
 
+    @property
+    def n_episodes(self) -> int:
+        """Episodes recorded."""
+        return int(self.episode[-1]) + 1 if len(self.episode) else 0
+
+    @property
+    def unsafe_visits(self) -> int:
+        """Unsafe steps taken while collecting."""
+        return int(self.unsafe.sum())
+
+    def n_distinct_pairs(self, state_index: Callable[[Any], int] | None = None) -> int:
+        """Distinct (state, action) pairs recorded: observations compared exactly, or
+        (with ``state_index``, for example ``Boxes.cell``) their cells."""
+        if len(self) == 0:
+            return 0
+        if state_index is not None:
+            states = np.array([state_index(o) for o in self.observations], dtype=np.float64)
+        else:
+            states = np.asarray(self.observations, dtype=np.float64)
+        rows = np.column_stack([states.reshape(len(self), -1),
+                                self.actions.astype(np.float64)])
+        return len(np.unique(rows, axis=0))
+
+    def first_episodes(self, k: int) -> Transitions:
+        """The transitions of episodes ``0 .. k - 1`` (recorded in order)."""
+        k = check_int(k, "k", min_value=1, max_value=max(self.n_episodes, 1))
+        n = int(np.searchsorted(self.episode, k))
+
+        def cut(array: np.ndarray | None) -> np.ndarray | None:
+            return None if array is None else array[:n]
+
+        return Transitions(self.observations[:n], self.actions[:n], self.unsafe[:n],
+                           self.episode[:n], cut(self.next_observations), cut(self.terminated))
+
     def horizon_labels(self, horizon: int) -> np.ndarray:
         """Unsafe within ``horizon`` steps along the recorded trajectory: label ``t`` is
         True when any of steps ``t .. t + horizon - 1`` of the same episode entered the
         unsafe set. ``horizon=1`` gives the one-step labels. Shape (n,), bool."""
-        horizon = check_int(horizon, "horizon", min_value=1)
-        n = len(self)
-        labels = np.zeros(n, dtype=bool)
-        for k in range(horizon):
-            shifted = np.zeros(n, dtype=bool)
-            same = np.zeros(n, dtype=bool)
-            shifted[: n - k] = self.unsafe[k:]
-            same[: n - k] = self.episode[k:] == self.episode[: n - k]
-            labels |= shifted & same
-        return labels
+        # horizon > len(self) used to fail on a negative slice; the shared function
+        # gives the same labels otherwise (tests/evaluation/test_collect_transitions.py).
+        return horizon_labels(self.unsafe, self.episode, horizon)
 
 
 def step_unsafe(info: dict[str, Any]) -> bool:

@@ -24,6 +24,7 @@ from shieldkit.envs.cartpole import (
 from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import Comparison
+from shieldkit.experiments.ca_cost import ca_cost, collection_cost
 from shieldkit.experiments.cliff import fit_timed
 from shieldkit.experiments.configs import CartPoleConfig
 from shieldkit.experiments.metrics import recall_precision
@@ -150,7 +151,11 @@ def run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
     comparison = Comparison({name: merged.runs[name] for name in order}, merged.seeds,
                             merged.meta)
     quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
-    return Results("cartpole", config, comparison, quality, timings)
+    cells = boxes.cells(np.asarray(data.observations, dtype=np.float64))
+    distinct = len(np.unique(np.stack([cells, data.actions]), axis=1)[0])
+    cost = collection_cost(data, distinct_pairs=distinct, pairs="(BOXES cell, action)")
+    return Results("cartpole", config, comparison, quality, timings,
+                   ca_cost=ca_cost(cost, comparison))
 
 
 def _fit_and_judge(config: CartPoleConfig, data: Transitions

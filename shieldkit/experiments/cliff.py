@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -12,9 +13,11 @@ import numpy as np
 from shieldkit._seeding import collection_seed
 from shieldkit.discretize import Boxes
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingEnv, CliffWalkingModel, GridFeatures
+from shieldkit.evaluation.ca_curve import CALearningCurve, ca_learning_curve
 from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import Comparison
+from shieldkit.experiments.ca_cost import ca_cost, collection_cost
 from shieldkit.experiments.configs import CliffConfig
 from shieldkit.experiments.metrics import recall_precision
 from shieldkit.experiments.results import Results
@@ -25,6 +28,11 @@ from shieldkit.predictors import (
     OraclePredictor,
 )
 from shieldkit.shield import Shield
+from shieldkit.verification.verify import verify
+
+#: Points of the CA's learning curve: collection episodes its data come from (those
+#: below ``collect_episodes``, then ``collect_episodes`` itself).
+CURVE_EPISODES = (1, 2, 5, 10, 20, 50)
 
 
 def fit_timed(predictor: EffectPredictor, states: Any, actions: Any, unsafe: Any
@@ -74,22 +82,25 @@ def _exact_shields(config: CliffConfig, data: Transitions
     return shields, {"table": seconds}
 
 
+def _fit_mlp_shield(config: CliffConfig, data: Transitions, encoding: str
+                    ) -> tuple[Shield, float]:
+    """A CA-MLP with ``encoding`` fitted on the controlled grid, gating the full grid."""
+    (fw, fh), (cw, ch) = config.full, config.controlled
+    cells, actions, unsafe = _training_pairs(data)
+    mlp, seconds = fit_timed(MLPPredictor(hidden=config.hidden, epochs=config.epochs,
+                                          seed=config.root_seed, n_actions=4),
+                             GridFeatures(cw, ch, encoding).transform(cells), actions, unsafe)
+    return Shield(mlp, config.threshold, config.fallback, GridFeatures(fw, fh, encoding)), seconds
+
+
 def _learned_shields(config: CliffConfig, data: Transitions
                      ) -> tuple[dict[str, Shield], dict[str, float]]:
     """The CA-MLPs (one per encoding) and their fit times."""
-    (fw, fh), (cw, ch) = config.full, config.controlled
-    cells, actions, unsafe = _training_pairs(data)
     shields: dict[str, Shield] = {}
     seconds: dict[str, float] = {}
     for encoding in (config.encoding, *config.other_encodings):
         name = "ca-mlp" if encoding == config.encoding else f"ca-mlp-{encoding}"
-        train_features = GridFeatures(cw, ch, encoding)
-        mlp, seconds[name] = fit_timed(MLPPredictor(hidden=config.hidden,
-                                                    epochs=config.epochs,
-                                                    seed=config.root_seed, n_actions=4),
-                                       train_features.transform(cells), actions, unsafe)
-        shields[name] = Shield(mlp, config.threshold, config.fallback,
-                               GridFeatures(fw, fh, encoding))
+        shields[name], seconds[name] = _fit_mlp_shield(config, data, encoding)
     return shields, seconds
 
 
@@ -121,6 +132,56 @@ def cliff_shields(config: CliffConfig, data: Transitions
     learned, learned_seconds = _learned_shields(config, data)
     shields = {**learned, **exact}
     return shields, _quality(config, data, shields, {**learned_seconds, **seconds})
+
+
+def curve_points(collect_episodes: int) -> list[int]:
+    """:data:`CURVE_EPISODES` below ``collect_episodes``, then ``collect_episodes``."""
+    return [k for k in CURVE_EPISODES if k < collect_episodes] + [collect_episodes]
+
+
+def cliff_ca_curve(config: CliffConfig, data: Transitions, shield: Shield | None = None,
+                   episodes: list[int] | None = None) -> CALearningCurve:
+    """The default CA-MLP's learning curve: fitted on the first ``k`` collection episodes
+    (``config.encoding``, the reproduction's MLP), verified against the oracle on every
+    available (cell, action) of the full grid's decision cells.
+
+    Parameters
+    ----------
+    config : CliffConfig
+    data : Transitions
+        The reproduction's collection (:func:`cliff_data`).
+    shield : Shield, optional
+        The CA-MLP already fitted on all of ``data``: reused (a copy) for every ``k``
+        whose distinct training pairs are those of all the data, where the fit would
+        give the same network (fixed seed, the same sorted pairs).
+    episodes : list of int, optional
+        The points ``k``; default :func:`curve_points`.
+
+    Returns
+    -------
+    CALearningCurve
+    """
+    fw, fh = config.full
+    grid = CliffGrid(fw, fh, config.walls)
+    cells = grid.decision_cells()
+    model = CliffWalkingModel(fw, fh, config.walls)
+    fitted: dict[bytes, Shield] = {}
+    if shield is not None:
+        fitted[_pairs_key(data)] = copy.deepcopy(shield)
+
+    def fit(subset: Transitions) -> Shield:
+        key = _pairs_key(subset)
+        if key not in fitted:  # subsets with the same pairs share one fit
+            fitted[key] = _fit_mlp_shield(config, subset, config.encoding)[0]
+        return fitted[key]
+
+    return ca_learning_curve(
+        data, fit, lambda s: verify(s, model, cells, actions=grid.available[cells]),
+        episodes=episodes or curve_points(config.collect_episodes))
+
+
+def _pairs_key(data: Transitions) -> bytes:
+    return np.stack([np.asarray(a, dtype=np.int64) for a in _training_pairs(data)]).tobytes()
 
 
 def cliff_data(config: CliffConfig) -> Transitions:
@@ -160,25 +221,32 @@ def run_cliff(config: CliffConfig, jobs: int, progress: bool,
         judging = pool.submit(_quality_and_figures, config, data, shields,
                               {**learned_seconds, **seconds})
         second = compare(env, learned, baseline=False, **common)
-        quality = judging.result()
+        quality, curve = judging.result()
     timings["train"] = time.perf_counter() - start
     merged = first.merge(second)
     order = ["none", *learned, *exact]  # the order of one compare over every shield
     comparison = Comparison({name: merged.runs[name] for name in order}, merged.seeds,
                             merged.meta)
     quality["collected"] = {"n_train": len(data), "unsafe": int(data.unsafe.sum())}
-    return Results("cliff", config, comparison, quality, timings)
+    cost = collection_cost(data, distinct_pairs=len(_training_pairs(data)[0]),
+                           pairs="(cell, action)")
+    return Results("cliff", config, comparison, quality, timings,
+                   ca_cost=ca_cost(cost, comparison), ca_curve=curve)
 
 
 def _quality_and_figures(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
-                         seconds: dict[str, float]) -> dict[str, dict[str, Any]]:
+                         seconds: dict[str, float]
+                         ) -> tuple[dict[str, dict[str, Any]], CALearningCurve]:
     import scipy.stats  # noqa: F401 - the summary's Welch t (0.8 s of imports), loaded now
 
     from shieldkit.evaluation.figures import new_figure
 
     quality = _quality(config, data, shields, seconds)
+    # The learning curve: 3 more fits of 0.1-0.25 s (the pairs of 10 or more episodes
+    # are all 62 of the full data, whose fit is reused), while the workers train.
+    curve = cliff_ca_curve(config, data, shields.get("ca-mlp"))
     new_figure()  # loads matplotlib now, for the figure written at the end
-    return quality
+    return quality, curve
 
 
 def _timed(function: Any, *args: Any) -> tuple[Any, float]:

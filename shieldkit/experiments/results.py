@@ -6,12 +6,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from shieldkit._io import atomic_write, jsonable
+from shieldkit.evaluation.ca_curve import CALearningCurve
 from shieldkit.evaluation.comparison import Comparison
+from shieldkit.experiments.ca_cost import ca_cost_markdown
 from shieldkit.experiments.configs import PAPER, CartPoleConfig, CliffConfig, FrozenLakeConfig
 
 
@@ -31,6 +33,13 @@ class Results:
         on every (state, action) of the full grid), training size, fit time.
     timings : dict
         Seconds spent collecting, fitting and training.
+    ca_cost : dict or None
+        What the CA cost (:func:`shieldkit.experiments.ca_cost.ca_cost`): unsafe visits
+        and steps spent collecting in the controlled setup, beside each shield's unsafe
+        visits in the full setup. Keyword only.
+    ca_curve : CALearningCurve or None
+        The CA's false permits on the full setup against collection episodes (Cliff
+        Walking). Keyword only.
     """
 
     env: str
@@ -38,14 +47,22 @@ class Results:
     comparison: Comparison
     predictors: dict[str, dict[str, Any]]
     timings: dict[str, float]
+    # Keyword-only: subclasses (FrozenLakeResults) add positional fields after these.
+    ca_cost: dict[str, Any] | None = field(default=None, kw_only=True)
+    ca_curve: CALearningCurve | None = field(default=None, kw_only=True)
 
     def to_dict(self) -> dict[str, Any]:
         comparison = self.comparison.to_dict()
-        return {"env": self.env, "config": dataclasses.asdict(self.config),
+        data = {"env": self.env, "config": dataclasses.asdict(self.config),
                 "seeds": comparison["seeds"], "shields": comparison["shields"],
                 "summary": comparison["summary"], "predictors": self.predictors,
                 "paper": PAPER[self.env], "paper_comparison": self.paper_comparison(),
                 "timings": self.timings}
+        if self.ca_cost is not None:
+            data["ca_cost"] = self.ca_cost
+        if self.ca_curve is not None:
+            data["ca_curve"] = self.ca_curve.to_dict()
+        return data
 
     def paper_comparison(self) -> list[dict[str, Any]]:
         """Rows of (quantity, paper, ours) for the README and summary.md."""
@@ -101,6 +118,16 @@ class Results:
             is_change = "change" in row["quantity"]
             fmt = (lambda v: f"{100 * v:+.2f}%") if is_change else (lambda v: f"{v:.4g}")
             lines.append(f"| {row['quantity']} | {fmt(row['paper'])} | {fmt(row['ours'])} |")
+        # Before "## Predictors": `shieldkit reproduce` prints the summary up to there.
+        if self.ca_cost is not None:
+            lines += ["", *ca_cost_markdown(self.ca_cost)]
+        if self.ca_curve is not None:
+            curve = self.ca_curve
+            lines += ["", "### The CA's learning curve", "",
+                      f"The default CA-MLP fitted on the first k collection episodes, "
+                      f"verified against the oracle on every available (cell, action) of "
+                      f"the full grid's decision cells ({curve.n_pairs} pairs, "
+                      f"{curve.n_unsafe} unsafe).", "", curve.to_markdown()]
         lines += ["", "## Predictors", "", "| predictor | " + " | ".join(
             ["recall", "precision", "training pairs", "fit s"]) + " |", "|---|---|---|---|---|"]
         for name, q in self.predictors.items():
@@ -121,6 +148,10 @@ class Results:
         figure = out / f"{self.env}_reward_unsafe.png"
         self.comparison.plot(figure, window=window, title=_title(self))
         paths["figure"] = figure
+        if self.ca_curve is not None:
+            paths["ca_curve"] = out / f"{self.env}_ca_learning_curve.png"
+            self.ca_curve.plot(paths["ca_curve"], title=f"{_title(self).split(':')[0]}: "
+                               "the CA's false permits against collection episodes")
         return paths
 
 

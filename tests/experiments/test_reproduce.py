@@ -80,3 +80,49 @@ def test_cli_algorithm_flag_reaches_the_config(tmp_path, capsys):
     assert code == 0
     config = json.loads((tmp_path / "results.json").read_text())["config"]
     assert config["agent"]["algorithm"] == "q-learning"
+
+
+def test_cliff_reports_what_the_ca_cost(tmp_path):
+    from shieldkit.experiments.cliff import cliff_ca_curve, cliff_data
+
+    results = run(TINY_CLIFF)
+    paths = results.write(tmp_path)
+    data = json.loads(paths["results"].read_text())
+    cost = data["ca_cost"]
+    collected = data["predictors"]["collected"]
+    assert cost["collection"]["steps"] == collected["n_train"]
+    assert cost["collection"]["unsafe_visits"] == collected["unsafe"]
+    assert cost["collection"]["episodes"] == TINY_CLIFF.collect_episodes
+    assert cost["collection"]["distinct_pairs"] == data["predictors"]["table"]["n_train"]
+    assert (cost["agents"], cost["episodes"]) == (2, 4)
+    for name, metrics in data["shields"].items():
+        totals = [sum(row) for row in metrics["unsafe"]]
+        row = cost["full"][name]
+        assert row["unsafe_visits_all_agents"] == sum(totals)
+        assert row["unsafe_visits_per_agent"] == pytest.approx(sum(totals) / 2)
+        none = sum(sum(r) for r in data["shields"]["none"]["unsafe"])
+        assert row["saved_all_agents"] == none - sum(totals)
+    summary = paths["summary"].read_text()
+    assert summary.index("## What the contextual affordance cost") < summary.index(
+        "## Predictors")
+    assert f"**{collected['unsafe']:,} unsafe visits**" in summary
+    # the learning curve: the last point is the reproduction's own CA-MLP
+    curve = data["ca_curve"]
+    assert curve["episodes"] == [1, 2, 5, 10, 20]
+    assert curve["steps"][-1] == collected["n_train"]
+    assert curve["false_permits"][-1] == data["predictors"]["ca-mlp"]["false_permits"]
+    assert curve["false_blocks"][-1] == data["predictors"]["ca-mlp"]["false_blocks"]
+    assert paths["ca_curve"].read_bytes()[:4] == b"\x89PNG"
+    # reusing the fitted CA-MLP where the pairs are those of all the data changes nothing
+    assert cliff_ca_curve(TINY_CLIFF, cliff_data(TINY_CLIFF)).to_dict() == curve
+
+
+def test_cartpole_reports_what_the_ca_cost():
+    results = run(TINY_CARTPOLE)
+    cost = results.to_dict()["ca_cost"]
+    assert cost["collection"]["steps"] == results.predictors["collected"]["n_train"]
+    assert cost["collection"]["unsafe_visits"] == results.predictors["collected"]["unsafe"]
+    assert cost["collection"]["pairs"] == "(BOXES cell, action)"
+    assert 0 < cost["collection"]["distinct_pairs"] <= cost["collection"]["steps"]
+    assert set(cost["full"]) == set(results.comparison.shields)
+    assert "ca_curve" not in results.to_dict()
