@@ -32,6 +32,7 @@ LAYERS: list[list[set[str]]] = [
     [{"decision", "_scoring", "_replacement", "_decision_table", "_batch", "shield",
       "oracle_shields"}],
     [{"evaluation"}, {"verification"}, {"wrappers"}, {"formal"}],
+    [{"learners"}],
     [{"calibration"}, {"testing"}, {"datasets"}],
     [{"experiments"}],
     [{"cli"}],
@@ -213,6 +214,15 @@ def test_an_upward_function_level_import_is_caught(tmp_path):
     graph = {"shieldkit.predictors.bad": found}
     assert violations(graph) == ["shieldkit.predictors.bad (layer 3) imports "
                                  "shieldkit.evaluation.compare (layer 5): upward"]
+
+
+def test_learners_sit_between_evaluation_and_the_tools():
+    """SB3 adapters use wrappers and evaluation's learner contract (both one layer down);
+    the tools above (calibration, testing, datasets) may use them."""
+    assert _position("shieldkit.learners.sb3")[0] == _position("shieldkit.wrappers.single")[0] + 1
+    assert _position("shieldkit.learners.sb3")[0] == _position("shieldkit.testing")[0] - 1
+    assert violations({"shieldkit.wrappers.single": {"shieldkit.learners.sb3"}}) == [
+        "shieldkit.wrappers.single (layer 5) imports shieldkit.learners.sb3 (layer 6): upward"]
 
 
 def test_type_checking_imports_do_not_count(tmp_path):

@@ -15,12 +15,14 @@ from shieldkit.evaluation.episodes import (
     train_agent,
 )
 from shieldkit.evaluation.figures import new_figure, plot_curves, save_png, smooth
+from shieldkit.evaluation.learner import Learner, RandomLearner, TabularLearner
 from shieldkit.evaluation.policies import CollectionPolicy, EpsilonGreedy, RandomPolicy
 from shieldkit.evaluation.sweep import grid_points, point_name, sweep
 
 __all__ = ["BASELINE", "METRICS", "WINDOWS", "CALearningCurve", "CollectionPolicy",
-           "Comparison", "EpisodeLog", "EpisodicAgent", "EpsilonGreedy", "RandomPolicy",
-           "TransitionData", "Transitions", "ca_learning_curve", "collect",
-           "collect_transitions", "compare", "grid_points", "horizon_labels", "new_figure",
-           "plot_curves", "point_name", "random_transitions", "run_episodes", "save_png",
-           "smooth", "step_unsafe", "sweep", "table_rows", "train_agent"]
+           "Comparison", "EpisodeLog", "EpisodicAgent", "EpsilonGreedy", "Learner",
+           "RandomLearner", "RandomPolicy", "TabularLearner", "TransitionData",
+           "Transitions", "ca_learning_curve", "collect", "collect_transitions", "compare",
+           "grid_points", "horizon_labels", "new_figure", "plot_curves", "point_name",
+           "random_transitions", "run_episodes", "save_png", "smooth", "step_unsafe",
+           "sweep", "table_rows", "train_agent"]

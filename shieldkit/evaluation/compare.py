@@ -1,6 +1,7 @@
 """Compare shields on an environment: same seeds, same agents, with and without a shield.
 
-:func:`compare` trains one tabular agent per (shield, seed), in parallel through joblib
+:func:`compare` trains one agent per (shield, seed) (tabular SARSA by default, or any
+:class:`~shieldkit.evaluation.learner.Learner`), in parallel through joblib
 (local processes, or a Dask or Ray cluster through their joblib backends), keeps every
 finished run in a checkpoint folder, and returns a
 :class:`~shieldkit.evaluation.comparison.Comparison`.
@@ -14,6 +15,7 @@ import hashlib
 import json
 import numbers
 import os
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,6 +30,7 @@ from shieldkit.agents.tabular import AgentConfig
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.comparison import BASELINE, Comparison
 from shieldkit.evaluation.episodes import METRICS, train_agent
+from shieldkit.evaluation.learner import Learner, TabularLearner, check_budget
 from shieldkit.fallback import RandomPermitted
 from shieldkit.shield import Shield
 
@@ -45,9 +48,7 @@ def _make_env(env: Any) -> gym.Env:
                             f"callable returning one")
 
 
-def _run_one(env: Any, name: str, spec: ShieldSpec, seed: int, episodes: int,
-             agent: AgentConfig, state_index: Any, n_states: int | None,
-             max_steps: int | None) -> tuple[str, int, dict[str, list]]:
+def _shield_for(spec: ShieldSpec, seed: int) -> Shield | None:
     shield: Shield | None
     if isinstance(spec, Shield):
         # Every run gets its own copy, in one process or many, so that a shield with state
@@ -59,14 +60,35 @@ def _run_one(env: Any, name: str, spec: ShieldSpec, seed: int, episodes: int,
         shield = spec(seed) if spec is not None else None
     if shield is not None:
         shield.reset_stats()
+    return shield
+
+
+def _run_one(env: Any, name: str, spec: ShieldSpec, seed: int, episodes: int,
+             agent: AgentConfig, state_index: Any, n_states: int | None,
+             max_steps: int | None) -> tuple[str, int, dict[str, list]]:
+    shield = _shield_for(spec, seed)
     log = train_agent(_make_env(env), shield=shield, episodes=episodes, seed=seed,
                       agent_config=agent, state_index=state_index, n_states=n_states,
                       max_steps=max_steps)
     return name, seed, log.as_dict()
 
 
+def _run_learner(env: Any, name: str, spec: ShieldSpec, seed: int, learner: Learner,
+                 episodes: int | None, steps: int | None, max_steps: int | None
+                 ) -> tuple[str, int, dict[str, list]]:
+    log = learner.run(_make_env(env), _shield_for(spec, seed), seed=seed, episodes=episodes,
+                      steps=steps, max_steps=max_steps)
+    missing = [m for m in METRICS if m not in log]
+    if missing:
+        raise InvalidInputError(f"{learner!r}.run returned no {missing}: a Learner returns "
+                                f"one list per metric of METRICS {METRICS}")
+    return name, seed, {m: list(log[m]) for m in METRICS}
+
+
 def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[int] = 10,
-            episodes: int = 250, agent: AgentConfig | None = None, root_seed: int = 0,
+            episodes: int | None = None, steps: int | None = None,
+            learner: Learner | None = None, agent: AgentConfig | None = None,
+            root_seed: int = 0,
             state_index: Any = None, n_states: int | None = None,
             max_steps: int | None = None, jobs: int = 1, progress: bool = True,
             checkpoint_dir: str | os.PathLike | None = None, fingerprint: str = "",
@@ -82,9 +104,20 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
         ``"none"`` (no shield) is added when absent.
     seeds : int or list of int, default 10
         Number of seeds (derived from ``root_seed``) or the seeds themselves.
-    episodes : int, default 250
+    episodes : int, optional
+        Episodes per run (default 250 when ``steps`` is not given either).
+    steps : int, optional
+        Instead of ``episodes``: environment steps per run (per seed, in total), for
+        learners whose budget is counted in steps (Stable-Baselines3's). Episodes then
+        differ in number between runs: the shorter runs' metric rows are padded with NaN
+        (see :class:`~shieldkit.evaluation.comparison.Comparison`).
+    learner : Learner, optional
+        What is trained per (shield, seed), for example
+        ``shieldkit.learners.make_learner("dqn")``; sent to the workers, so picklable.
+        None: tabular SARSA (``agent``, ``state_index`` and ``n_states``), exactly as
+        before learners existed.
     agent : AgentConfig, optional
-        SARSA with the paper's parameters by default.
+        SARSA with the paper's parameters by default (with ``learner=None`` only).
     state_index : callable observation -> int, optional
         Q-table row of an observation (for example ``Boxes(...).cell``).
     n_states : int, optional
@@ -102,7 +135,8 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
         Identifies the configuration for the checkpoints (required with
         ``checkpoint_dir``; ``shieldkit reproduce`` uses ``repr(config)``). Change it
         whenever the shields or the environment change: runs are reused by fingerprint,
-        shield name, seed, episodes, agent and ``max_steps``.
+        shield name, seed, episodes, agent, ``max_steps``, and the learner's ``repr``
+        and ``steps``.
     backend : str, optional
         A joblib backend name (for example ``"ray"`` or ``"dask"`` once registered by
         that engine) to run on a cluster; default: local processes. A backend that
@@ -120,11 +154,29 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
     Returns
     -------
     Comparison
+
+    Raises
+    ------
+    InvalidInputError
+        Both ``episodes`` and ``steps``, a ``learner`` that is not a
+        :class:`~shieldkit.evaluation.learner.Learner`, ``agent``/``state_index``/
+        ``n_states`` with a ``learner``, or another invalid argument.
     """
     from joblib import Parallel, delayed, parallel_backend
     from tqdm.auto import tqdm
 
-    episodes = check_int(episodes, "episodes", min_value=1)
+    if learner is not None and not isinstance(learner, Learner):
+        raise InvalidInputError(f"learner == {learner!r}, must be a shieldkit Learner (for "
+                                f"example shieldkit.learners.make_learner('dqn')) or None")
+    if learner is not None and (agent is not None or state_index is not None
+                                or n_states is not None):
+        raise InvalidInputError("agent, state_index and n_states configure the default "
+                                "tabular learner; with learner=... pass them to it instead")
+    if episodes is None and steps is None:
+        episodes = 250
+    episodes, steps = check_budget(episodes, steps)
+    if learner is None and steps is not None:
+        learner = TabularLearner(agent, state_index, n_states)
     if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs == 0 or jobs < -1:
         raise InvalidInputError(f"jobs == {jobs!r}, must be an int >= 1, or -1 for every core")
     if isinstance(seeds, numbers.Integral):
@@ -145,8 +197,11 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
         raise InvalidInputError("shields is empty and baseline is False: nothing to run")
     done: dict[tuple[str, int], dict[str, list]] = {}
     ckpt = Path(checkpoint_dir) if checkpoint_dir is not None else None
-    key = hashlib.sha256(f"{fingerprint}|{sorted(specs)}|{episodes}|{agent}|{max_steps}"
-                         .encode()).hexdigest()[:16]
+    identity = f"{fingerprint}|{sorted(specs)}|{episodes}|{agent}|{max_steps}"
+    if learner is not None:  # the tabular default keeps the key of its old checkpoints
+        # without object addresses, which differ between processes and sessions
+        identity += f"|{re.sub(r' at 0x[0-9a-fA-F]+', '', repr(learner))}|{steps}"
+    key = hashlib.sha256(identity.encode()).hexdigest()[:16]
     if ckpt is not None:
         for name in specs:
             for seed in seed_list:
@@ -165,12 +220,15 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
              if (name, seed) not in done]
     bar = tqdm(total=len(specs) * len(seed_list), initial=len(done), disable=not progress,
                desc="runs", unit="run", leave=False)
-    calls = (delayed(_run_one)(env, name, specs[name], seed, episodes, agent, state_index,
-                               n_states, max_steps) for name, seed in tasks)
+    run: Callable[..., tuple[str, int, dict[str, list]]]
+    if learner is None:
+        run, extra = _run_one, (episodes, agent, state_index, n_states, max_steps)
+    else:
+        run, extra = _run_learner, (learner, episodes, steps, max_steps)
+    calls = (delayed(run)(env, name, specs[name], seed, *extra) for name, seed in tasks)
     try:
         if jobs == 1 and backend is None:
-            results = (_run_one(env, name, specs[name], seed, episodes, agent, state_index,
-                                n_states, max_steps) for name, seed in tasks)
+            results = (run(env, name, specs[name], seed, *extra) for name, seed in tasks)
             _collect(results, done, ckpt, key, bar)
         else:
             with parallel_backend(backend) if backend else contextlib.nullcontext():
@@ -183,10 +241,19 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
                 _collect(parallel(calls), done, ckpt, key, bar)
     finally:
         bar.close()
-    runs = {name: {metric: np.asarray([done[(name, seed)][metric] for seed in seed_list],
-                                      dtype=np.float64) for metric in METRICS}
-            for name in specs}
+    runs = {name: {metric: _rows([done[(name, seed)][metric] for seed in seed_list])
+                   for metric in METRICS} for name in specs}
     return Comparison(runs, seed_list, dict(meta or {}))
+
+
+def _rows(lists: list[list]) -> np.ndarray:
+    """Array (n_seeds, most episodes): runs with fewer episodes (a step budget) are padded
+    with NaN at the end."""
+    width = max(len(row) for row in lists)
+    out = np.full((len(lists), width), np.nan)
+    for i, row in enumerate(lists):
+        out[i, :len(row)] = row
+    return out
 
 
 def _collect(results: Iterable[tuple[str, int, dict[str, list]]],

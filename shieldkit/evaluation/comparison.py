@@ -39,7 +39,10 @@ class Comparison:
     Attributes
     ----------
     runs : dict
-        ``runs[shield][metric]`` is an array of shape (n_seeds, n_episodes).
+        ``runs[shield][metric]`` is an array of shape (n_seeds, n_episodes). Runs with a
+        budget of environment steps differ in their number of episodes: each row is
+        padded with NaN after its last episode, and the summary's windows are taken
+        over each row's own episodes.
     seeds : list of int
         The seed of each row (the same for every shield).
     meta : dict
@@ -71,15 +74,39 @@ class Comparison:
             for metric, values in metrics.items():
                 out[name][metric] = {}
                 for window, sl in WINDOWS.items():
-                    per_seed = values[:, sl].mean(axis=1)
+                    per_seed = _window_means(values, sl)
                     row = {"mean": float(per_seed.mean()), "min": float(per_seed.min()),
                            "max": float(per_seed.max()), "std": float(per_seed.std(ddof=1))
                            if len(per_seed) > 1 else 0.0}
                     if base is not None and name != BASELINE and metric in base:
-                        base_seed = base[metric][:, sl].mean(axis=1)
+                        base_seed = _window_means(base[metric], sl)
                         row["change"] = _relative_change(per_seed.mean(), base_seed.mean())
                         row["welch_t"] = _welch_t(per_seed, base_seed)
                     out[name][metric][window] = row
+        return out
+
+    def totals(self, metrics: Sequence[str] = ("reward", "unsafe", "overrides", "steps")
+               ) -> dict[str, dict[str, dict[str, float]]]:
+        """``totals[shield][metric]`` -> mean, min, max, std over seeds of each run's sum
+        over all its episodes (for example the unsafe steps of a whole training run),
+        and against the unshielded runs ``change`` and ``welch_t`` as in :meth:`summary`.
+        Metrics absent from the runs are skipped."""
+        base = self.runs.get(BASELINE)
+        out: dict[str, dict[str, dict[str, float]]] = {}
+        for name, values in self.runs.items():
+            out[name] = {}
+            for metric in metrics:
+                if metric not in values:
+                    continue
+                per_seed = np.nansum(values[metric], axis=1)
+                row = {"mean": float(per_seed.mean()), "min": float(per_seed.min()),
+                       "max": float(per_seed.max()),
+                       "std": float(per_seed.std(ddof=1)) if len(per_seed) > 1 else 0.0}
+                if base is not None and name != BASELINE and metric in base:
+                    base_seed = np.nansum(base[metric], axis=1)
+                    row["change"] = _relative_change(per_seed.mean(), base_seed.mean())
+                    row["welch_t"] = _welch_t(per_seed, base_seed)
+                out[name][metric] = row
         return out
 
     def to_markdown(self, metrics: tuple[str, ...] = ("reward", "unsafe", "overrides",
@@ -121,6 +148,8 @@ class Comparison:
             n_seeds, n_episodes = values[metrics[0]].shape
             for s in range(n_seeds):
                 for e in range(n_episodes):
+                    if np.isnan(values[metrics[0]][s, e]):
+                        break  # padding after the last episode of a step-budgeted run
                     writer.writerow([name, self.seeds[s], e,
                                      *(_num(values[m][s, e]) for m in metrics)])
         text = buffer.getvalue()
@@ -157,7 +186,7 @@ class Comparison:
                 raise InvalidInputError("merging comparisons over different seeds needs the "
                                         "same shields on both sides")
             seeds = self.seeds + other.seeds
-            runs = {name: {m: np.concatenate([v, other.runs[name][m]])
+            runs = {name: {m: _stack(v, other.runs[name][m])
                            for m, v in metrics.items()} for name, metrics in self.runs.items()}
         else:
             runs.update(other.runs)
@@ -174,6 +203,24 @@ class Comparison:
         return plot_curves(self.runs, path, window=window, metrics=metrics, title=title,
                            baseline=BASELINE)
 
+
+
+def _stack(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` then ``b``; the narrower one padded with NaN (runs of a step budget
+    differ in their number of episodes)."""
+    width = max(a.shape[1], b.shape[1])
+    pad = [np.pad(x, ((0, 0), (0, width - x.shape[1])), constant_values=np.nan)
+           if x.shape[1] < width else x for x in (a, b)]
+    return np.concatenate(pad)
+
+
+def _window_means(values: np.ndarray, sl: slice) -> np.ndarray:
+    """Per-seed mean over the window ``sl`` of each seed's own episodes: rows padded with
+    NaN after their last episode (runs with a step budget) are cut before slicing, so
+    that "last10" means each run's last ten episodes."""
+    if not np.isnan(values).any():
+        return values[:, sl].mean(axis=1)
+    return np.array([row[~np.isnan(row)][sl].mean() for row in values])
 
 
 def _relative_change(value: float, base: float) -> float:

@@ -43,6 +43,11 @@ def step_cost(info: dict[str, Any], unsafe: UnsafePredicate | None, obs: Any, ac
         info["cost"] = 0.0
 
 
+def _is_index(action: Any, n: int) -> bool:
+    """Whether ``action`` is an int (or numpy integer) in ``[0, n)``."""
+    return bool((action.__class__ is int or isinstance(action, np.integer)) and 0 <= action < n)
+
+
 class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Applies a :class:`~shieldkit.Shield` to every step of a discrete-action environment.
 
@@ -65,7 +70,9 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     preferences : callable ``observation -> array (n_actions,)``, optional
         The learner's preference per action (a DQN's Q-values, a policy's action
         probabilities): the "best" fallback then executes the learner's most preferred
-        permitted action instead of the least risky one.
+        permitted action instead of the least risky one. It is called only when the
+        proposal is blocked and the fallback reads preferences (a learner's forward pass
+        costs more than the gate); the decisions are those of always passing them.
 
     Notes
     -----
@@ -114,6 +121,10 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.preferences = check_callable(preferences, "preferences",
                                           "observation -> array (n_actions,)")
         self._decide = shield.decide
+        # Asked only when a proposal is blocked and the fallback reads preferences: a
+        # learner's preferences (a forward pass of its network) cost far more than a gate.
+        self._source = preferences if shield.fallback.uses_preferences else None
+        self._n_actions = shield.n_actions
         self._obs: Any = None
         self._env_mask: np.ndarray | None = None
         self._needs_reset = True
@@ -136,8 +147,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs = self._obs
         # No action_space.contains here: the shield checks the action (a precomputed
         # shield with a dict lookup), which keeps the step close to the bare one.
-        prefs = None if self.preferences is None else self.preferences(obs)
-        decision = self._decide(obs, action, prefs, self._env_mask)
+        decision = self._gate(obs, action)
         executed = decision.action
         next_obs, reward, terminated, truncated, info = self.env.step(executed)
         info["shield"] = {"proposed": decision.proposed, "executed": executed,
@@ -149,6 +159,23 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)
         self._last_decision = decision
         return next_obs, reward, terminated, truncated, info
+
+    def _gate(self, obs: Any, action: Any) -> Decision:
+        """The shield's decision on ``action`` in ``obs``. The learner's preferences are
+        asked for only when the proposal is blocked (the decision is the same as with
+        them always given: a permitted proposal never reads them)."""
+        source, mask = self._source, self._env_mask
+        if source is None:
+            return self._decide(obs, action, None, mask)
+        if not _is_index(action, self._n_actions):
+            return self._decide(obs, action, source(obs), mask)  # decide raises the error
+        shield = self.shield
+        risk, permitted = shield.score(obs)
+        passes = bool(permitted[action]) and (mask is None or bool(mask[action]))
+        prefs = None if passes else source(obs)
+        if shield.is_precomputed:  # the table lookup is faster than the scored path
+            return self._decide(obs, action, prefs, mask)
+        return shield.decide_scored(obs, action, risk, permitted, prefs, mask)
 
     def action_masks(self) -> np.ndarray:
         """Boolean array (n_actions,): the actions the shield permits in the current
