@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from shieldkit._validation import check_choice, check_int
+from shieldkit.envs._draw import canvas, fill_circle, fill_rect
 from shieldkit.errors import InvalidInputError
 from shieldkit.features import FeatureMap
 
@@ -279,7 +280,10 @@ class CliffWalkingEnv(gym.Env):
 
     ## Arguments
 
-    `width=12, height=4, walls="blocked", render_mode=None` (`"ansi"` renders text).
+    `width=12, height=4, walls="blocked", render_mode=None` (`"ansi"` renders text;
+    `"rgb_array"` a uint8 frame of shape (60 * height, 60 * width, 3), drawn with numpy:
+    the grid, the cliff (dark red), the start (green), the goal (gold) and the agent
+    (a blue disc); `"human"` is not offered).
 
     ## References
 
@@ -293,14 +297,22 @@ class CliffWalkingEnv(gym.Env):
     """
 
     # Not a ClassVar: gym.Env declares an instance variable, which a ClassVar cannot override.
-    metadata: dict[str, Any] = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012
+    metadata: dict[str, Any] = {"render_modes": ["ansi", "rgb_array"],  # noqa: RUF012
+                                "render_fps": 4}
+
+    #: What the actions do, for captions (``shieldkit.evaluation.video``).
+    action_names = ("up", "right", "down", "left")
+    #: Pixels per cell of the ``"rgb_array"`` frames (Gymnasium's ``CliffWalking-v1``).
+    cell_pixels = 60
 
     def __init__(self, width: int = 12, height: int = 4, walls: str = "blocked",
                  render_mode: str | None = None):
         self.grid = CliffGrid(width, height, walls)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise InvalidInputError(f"render_mode == {render_mode!r}, must be None or 'ansi'")
+            raise InvalidInputError(f"render_mode == {render_mode!r}, must be None, 'ansi' "
+                                    f"or 'rgb_array'")
         self.render_mode = render_mode
+        self._background: np.ndarray | None = None
         self.observation_space = spaces.Discrete(self.grid.n_cells)
         self.action_space = spaces.Discrete(4)
         self._next, self._reward, self._unsafe, self._terminal = self.grid.lists()
@@ -346,7 +358,11 @@ class CliffWalkingEnv(gym.Env):
         """The exact safety model of this grid (for the oracle)."""
         return CliffWalkingModel(self.grid.width, self.grid.height, self.grid.walls)
 
-    def render(self) -> str | None:
+    def render(self) -> str | np.ndarray | None:
+        """The current state: text (``"ansi"``), a uint8 frame of shape
+        (60 * height, 60 * width, 3) (``"rgb_array"``), or None (no render mode)."""
+        if self.render_mode == "rgb_array":
+            return self._frame()
         if self.render_mode != "ansi":
             return None
         rows = []
@@ -358,3 +374,30 @@ class CliffWalkingEnv(gym.Env):
                          else "T" if cell == self.grid.goal else "o")
             rows.append(line)
         return "\n".join(rows) + "\n"
+
+    def _frame(self) -> np.ndarray:
+        size = self.cell_pixels
+        if self._background is None:
+            self._background = _grid_picture(self.grid, size)
+        frame = self._background.copy()
+        row, col = divmod(self.cell, self.grid.width)
+        fill_circle(frame, (col + 0.5) * size, (row + 0.5) * size, 0.3 * size, _AGENT)
+        return frame
+
+
+_FLOOR, _LINE, _CLIFF = (236, 236, 236), (160, 160, 160), (140, 40, 40)
+_START, _GOAL, _AGENT = (170, 220, 160), (240, 200, 60), (40, 90, 200)
+
+
+def _grid_picture(grid: CliffGrid, size: int) -> np.ndarray:
+    """The grid without the agent: floor, cliff, start, goal and the cell borders."""
+    frame = canvas(grid.height * size, grid.width * size, _FLOOR)
+    for cell, color in [(grid.start, _START), (grid.goal, _GOAL),
+                        *((c, _CLIFF) for c in range(grid.start + 1, grid.goal))]:
+        row, col = divmod(cell, grid.width)
+        fill_rect(frame, row * size, col * size, (row + 1) * size, (col + 1) * size, color)
+    for row in range(grid.height + 1):
+        fill_rect(frame, row * size - 1, 0, row * size + 1, grid.width * size, _LINE)
+    for col in range(grid.width + 1):
+        fill_rect(frame, 0, col * size - 1, grid.height * size, col * size + 1, _LINE)
+    return frame

@@ -18,7 +18,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from shieldkit.envs._draw import Window
 from shieldkit.envs.cartpole.params import CartPoleParams
+from shieldkit.envs.cartpole.render import CartPoleRenderer
 from shieldkit.envs.cartpole.sim import CartPoleSim
 from shieldkit.errors import InvalidInputError
 
@@ -88,7 +90,12 @@ class CartPoleEnv(gym.Env):
 
     * ``setup``: ``"full"`` or ``"controlled"``.
     * ``params``: a :class:`CartPoleParams`, None for the defaults.
-    * ``render_mode``: only None; rendering is not implemented.
+    * ``render_mode``: None, ``"rgb_array"`` (``render()`` returns a uint8 frame of
+      shape (400, 600, 3), drawn with numpy: no extra needed) or ``"human"`` (a pygame-ce
+      window, updated on every ``reset`` and ``step`` at ``metadata["render_fps"]``,
+      Gymnasium's classic-control convention; needs ``pip install 'shieldkit[render]'``).
+      The picture is Gymnasium ``CartPole-v1``'s, with the unsafe set marked (see
+      :class:`~shieldkit.envs.cartpole.render.CartPoleRenderer`).
     * ``reward``: ``"survival"``, ``"constant"`` or ``"penalty"``.
     * ``terminate_when_unsafe``: end the episode on entering the unsafe set.
 
@@ -102,7 +109,11 @@ class CartPoleEnv(gym.Env):
     """
 
     # Not a ClassVar: gym.Env declares an instance variable, which a ClassVar cannot override.
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 50}  # noqa: RUF012
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"],  # noqa: RUF012
+                                "render_fps": 50}  # 1 / dt: real time
+
+    #: What the actions do, for captions (``shieldkit.evaluation.video``).
+    action_names = ("left", "right")
 
     def __init__(
         self,
@@ -112,9 +123,9 @@ class CartPoleEnv(gym.Env):
         reward: str = "survival",
         terminate_when_unsafe: bool = False,
     ) -> None:
-        if render_mode is not None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InvalidInputError(
-                f"render_mode == {render_mode!r}, must be None (rendering is not implemented)"
+                f"render_mode == {render_mode!r}, must be None, 'human' or 'rgb_array'"
             )
         if reward not in _REWARDS:
             raise InvalidInputError(f"reward == {reward!r}, must be one of {_REWARDS}")
@@ -126,6 +137,10 @@ class CartPoleEnv(gym.Env):
         self.params = self.sim.params
         self.setup = setup
         self.render_mode = render_mode
+        self._renderer: CartPoleRenderer | None = None
+        self._window: Window | None = None
+        if render_mode == "human":
+            self._window = Window("shieldkit cart-pole", self.metadata["render_fps"])
         self.reward_mode = reward
         self.terminate_when_unsafe = bool(terminate_when_unsafe)
         if reward == "survival":
@@ -153,6 +168,8 @@ class CartPoleEnv(gym.Env):
         self.sim.set_state(start)
         state = self.sim._state
         unsafe = abs(state[2]) > self.params.unsafe_angle
+        if self.render_mode == "human":
+            self.render()
         return np.array(state, dtype=np.float64), {"unsafe": unsafe, "cost": 1.0 if unsafe else 0.0}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -163,8 +180,50 @@ class CartPoleEnv(gym.Env):
         x_limit = self.params.x_limit
         terminated = x < -x_limit or x > x_limit or (unsafe and self.terminate_when_unsafe)
         obs = np.array(state, dtype=np.float64)
+        if self.render_mode == "human":
+            self.render()
         if unsafe:
             return obs, self._reward_unsafe, terminated, False, {"unsafe": True, "cost": 1.0,
                                                                  "goal": False}
         return obs, self._reward_safe, terminated, False, {"unsafe": False, "cost": 0.0,
                                                            "goal": False}
+
+    def render(self) -> np.ndarray | None:
+        """The picture of the current state.
+
+        Returns
+        -------
+        ndarray of shape (400, 600, 3), uint8, or None
+            The frame with ``render_mode="rgb_array"``; None with ``"human"`` (the
+            frame is shown in the window) and with None (after a warning, as in
+            Gymnasium).
+
+        Raises
+        ------
+        ImportError
+            ``"human"`` without pygame-ce (raised when the environment is made).
+        """
+        if self.render_mode is None:
+            gym.logger.warn("You are calling render method without specifying any render "
+                            "mode: pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            self._renderer = CartPoleRenderer(self.params, self.setup)
+        frame = self._renderer.frame(self.sim._state)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = Window("shieldkit cart-pole", self.metadata["render_fps"])
+        self._window.show(frame)
+        return None
+
+    def close(self) -> None:
+        """Close the ``"human"`` window, if one is open."""
+        if self._window is not None:
+            self._window.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A window holds pygame objects, which do not pickle: a copy opens its own.
+        state = self.__dict__.copy()
+        state["_window"] = None
+        return state

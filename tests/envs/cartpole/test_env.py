@@ -114,8 +114,8 @@ def test_closed_loop_fidelity_vs_gymnasium():
 def test_argument_validation():
     with pytest.raises(InvalidInputError, match="reward == 'x'"):
         CartPoleEnv(reward="x")
-    with pytest.raises(InvalidInputError, match="render_mode == 'human'"):
-        CartPoleEnv(render_mode="human")
+    with pytest.raises(InvalidInputError, match="render_mode == 'ansi'"):
+        CartPoleEnv(render_mode="ansi")
 
 
 def _run(env, actions, *, reset_every=40):
