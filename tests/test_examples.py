@@ -68,3 +68,60 @@ def test_formal_frozenlake(monkeypatch, capsys):
         assert "Storm, horizon 10: max |difference| over every (state, action) 0.0e+00" in out
     none = float(out.split("none: ")[1].split("%")[0])
     assert none > 50.0  # a random agent falls in most episodes without a shield
+
+
+def test_render_shielded_episode(monkeypatch, capsys, tmp_path):
+    run_example("render_shielded_episode.py",
+                ["--out-dir", str(tmp_path), "--max-steps", "12", "--epochs", "5",
+                 "--collect-episodes", "5", "--cartpole-shield", "ca-mlp-h",
+                 "--map-resolution", "15"], monkeypatch)
+    out = capsys.readouterr().out
+    assert "Cliff Walking: 12 steps" in out and "cart-pole (ca-mlp-h)" in out
+    for name in ("cliff_shielded_episode.gif", "cartpole_shielded_episode.gif"):
+        assert (tmp_path / name).read_bytes()[:6] == b"GIF89a" and str(tmp_path / name) in out
+    for name in ("cliff_risk_map.png", "cartpole_risk_map.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG" and str(tmp_path / name) in out
+
+
+def test_shield_sb3_agent(monkeypatch, capsys):
+    pytest.importorskip("stable_baselines3", reason="optional: pip install 'shieldkit[sb3]'")
+    run_example("shield_sb3_agent.py", ["--steps", "300"], monkeypatch)
+    out = capsys.readouterr().out
+    assert "DQN   shielded, 300 steps: 0 falls" in out
+    falls = int(out.split("unshielded, 300 steps: ")[1].split(" falls")[0])
+    assert falls > 0  # an exploring DQN falls without the shield
+
+
+def test_cartpole_dqn(monkeypatch, capsys, tmp_path):
+    pytest.importorskip("stable_baselines3", reason="optional: pip install 'shieldkit[sb3]'")
+    import json
+
+    run_example("cartpole_dqn.py", ["--seeds", "2", "--steps", "200", "--jobs", "1",
+                                    "--quiet", "--out", str(tmp_path)], monkeypatch)
+    out = capsys.readouterr().out
+    assert "| ca-mlp-h | unsafe |" in out and "Welch t" in out
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert sorted(data["shields"]) == ["ca-mlp-h", "none"] and len(data["seeds"]) == 2
+
+
+def test_minigrid_ca(monkeypatch, capsys):
+    pytest.importorskip("minigrid")
+    run_example("minigrid_ca.py", ["--collect", "30", "--episodes", "2"], monkeypatch)
+    out = capsys.readouterr().out
+    assert "front cell   lava: risk per action [0. 0. 1. 0. 0. 0. 0.]" in out
+    assert out.count("with it") == 3 and out.count(" 0 with it") == 3
+
+
+def test_ca_any_env(monkeypatch, capsys, tmp_path):
+    png = tmp_path / "curve.png"
+    run_example("ca_any_env.py", ["--collect-episodes", "12", "--episodes", "30",
+                                  "--epochs", "30", "--figure", str(png)], monkeypatch)
+    out = capsys.readouterr().out
+    assert "collected on 4x4: 12 episodes" in out and "verified on 8x8:" in out
+    falls = {name: int(out.split(f"8x8, {name}: ")[1].split(" falls")[0])
+             for name in ("none", "ca")}
+    spent = int(out.split("collected on 4x4: 12 episodes, ")[1].split(" steps, ")[1]
+                .split(" falls")[0])
+    assert f"the CA cost {spent} falls on 4x4 and saved {falls['none'] - falls['ca']}" in out
+    assert "| 12 |" in out.split("| collection episodes |")[1]  # the curve's last point
+    assert png.read_bytes()[:4] == b"\x89PNG" and f"figure: {png}" in out

@@ -27,7 +27,8 @@ def test_there_are_blocks_to_check():
 
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
-def test_python_block_prints_what_it_says(index):
+def test_python_block_prints_what_it_says(index, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a block may write files (episode.gif)
     block = BLOCKS[index]
     out = io.StringIO()
     with contextlib.redirect_stdout(out):

@@ -4,10 +4,10 @@ configuration stays picklable).
 - :func:`reset_argv`: the command-line arguments each example runs with in the gallery
   (``sys.argv[1:]``; the examples parse them with argparse in ``main``).
 - :func:`png_scraper`: shieldkit draws its figures on a ``matplotlib.figure.Figure`` with
-  the Agg canvas and saves them as PNG files, never through pyplot, so sphinx-gallery's
-  matplotlib scraper does not see them. The gallery gives each example that writes a
-  figure an ``--out`` path in a directory of its own; after each code block this scraper
-  moves the PNG files found there into the gallery's images.
+  the Agg canvas and saves them as PNG files (animations as GIF files), never through
+  pyplot, so sphinx-gallery's matplotlib scraper does not see them. The gallery gives
+  each example that writes a figure an ``--out`` path in a directory of its own; after
+  each code block this scraper moves the PNG and GIF files found there into the gallery's images.
 - :class:`ExampleOrder`: the order of the examples on the gallery page.
 """
 
@@ -29,12 +29,19 @@ ARGUMENTS = {
     "compare_cliff.py": ["--out", "{figures}/compare_cliff.png"],
     # MaskablePPO's default 2048 steps take about 15 s; 256 show the same thing.
     "maskable_learner.py": ["--timesteps", "256", "--n-steps", "64"],
+    "render_shielded_episode.py": ["--out-dir", "{figures}"],
+    "ca_any_env.py": ["--figure", "{figures}/ca_learning_curve.png"],
+    "shield_sb3_agent.py": ["--steps", "2000"],
+    # The documented run (5 seeds x 20,000 steps) takes minutes: a short one here.
+    "cartpole_dqn.py": ["--seeds", "2", "--steps", "2000", "--jobs", "1", "--quiet",
+                        "--out", "{figures}/run"],
 }
 
 #: The gallery's order: from the first shield to the formal ones.
 ORDER = ("quickstart.py", "compare_cliff.py", "custom_predictor.py",
-         "wrap_gymnasium_env.py", "formal_frozenlake.py", "maskable_learner.py",
-         "test_my_predictor.py")
+         "wrap_gymnasium_env.py", "ca_any_env.py", "formal_frozenlake.py",
+         "shield_sb3_agent.py", "maskable_learner.py", "cartpole_dqn.py", "minigrid_ca.py",
+         "render_shielded_episode.py", "test_my_predictor.py")
 
 
 def _figures(src_file: str) -> Path:
@@ -54,9 +61,12 @@ def png_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[str, 
                 **kwargs: Any) -> str:
     figures = _figures(block_vars["src_file"])
     images = []
-    for png in sorted(figures.glob("*.png")) if figures.is_dir() else []:
-        image_path = next(block_vars["image_path_iterator"])
-        shutil.move(png, image_path)
+    found = sorted(p for p in figures.iterdir() if p.suffix in (".png", ".gif")) \
+        if figures.is_dir() else []
+    for image in found:
+        # The gallery names images .png; a GIF keeps its suffix so that it still animates.
+        image_path = str(Path(next(block_vars["image_path_iterator"])).with_suffix(image.suffix))
+        shutil.move(image, image_path)
         images.append(image_path)
     return figure_rst(images, gallery_conf["src_dir"])
 

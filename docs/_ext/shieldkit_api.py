@@ -56,12 +56,14 @@ PUBLIC_MODULES = (
     "shieldkit.envs.cliff_walking",
     "shieldkit.envs.cartpole",
     "shieldkit.envs.transition_table",
+    "shieldkit.envs.minigrid",
     "shieldkit.agents",
     "shieldkit.evaluation",
     "shieldkit.verification",
     "shieldkit.wrappers",
     "shieldkit.calibration",
     "shieldkit.testing",
+    "shieldkit.learners",
     "shieldkit.formal",
     "shieldkit.formal.storm",
     "shieldkit.experiments",
@@ -71,6 +73,7 @@ PUBLIC_MODULES = (
     "shieldkit.experiments.cliff",
     "shieldkit.experiments.cartpole",
     "shieldkit.experiments.frozenlake",
+    "shieldkit.experiments.minigrid",
 )
 
 #: A class page documents the members defined in classes of these packages (not those

@@ -51,4 +51,3 @@ def test_training_time(benchmark, name, shielded):
     if shielded:
         assert sum(log["unsafe"]) == 0
     # the ratio to the unshielded row: python -m tests.benchmarks.report (same run)
-
