@@ -10,12 +10,12 @@ import numpy as np
 
 from shieldkit._validation import check_int, check_probability
 from shieldkit.agents.tabular import AgentConfig, TabularAgent
-from shieldkit.evaluation.dataset import horizon_labels
+from shieldkit.evaluation.dataset import EpisodeCounts, horizon_labels
 from shieldkit.evaluation.episodes import run_episodes, table_rows
 
 
 @dataclass(frozen=True)
-class Transitions:
+class Transitions(EpisodeCounts):
     """Recorded transitions, in order.
 
     Attributes
@@ -39,19 +39,6 @@ class Transitions:
     episode: np.ndarray
     next_observations: np.ndarray | None = None
     terminated: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-    @property
-    def n_episodes(self) -> int:
-        """Episodes recorded."""
-        return int(self.episode[-1]) + 1 if len(self.episode) else 0
-
-    @property
-    def unsafe_visits(self) -> int:
-        """Unsafe steps taken while collecting."""
-        return int(self.unsafe.sum())
 
     def n_distinct_pairs(self, state_index: Callable[[Any], int] | None = None) -> int:
         """Distinct (state, action) pairs recorded: observations compared exactly, or

@@ -87,8 +87,31 @@ def _censored(labels: np.ndarray, episode: np.ndarray, truncated: np.ndarray,
     return censored
 
 
+class EpisodeCounts:
+    """What a record of transitions cost: the counts shared by :class:`TransitionData` and
+    :class:`~shieldkit.evaluation.collect.Transitions` (both have ``actions``, ``unsafe``
+    and ``episode`` arrays of shape (n,))."""
+
+    actions: np.ndarray
+    unsafe: np.ndarray
+    episode: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def n_episodes(self) -> int:
+        """Episodes recorded (the last one may be cut by a ``steps`` budget)."""
+        return int(self.episode[-1]) + 1 if len(self.episode) else 0
+
+    @property
+    def unsafe_visits(self) -> int:
+        """Unsafe steps taken while collecting: the price of the data."""
+        return int(self.unsafe.sum())
+
+
 @dataclass(frozen=True)
-class TransitionData:
+class TransitionData(EpisodeCounts):
     """Transitions recorded by :func:`collect_transitions`, in order.
 
     Attributes
@@ -126,23 +149,10 @@ class TransitionData:
     terminated: np.ndarray
     truncated: np.ndarray
 
-    def __len__(self) -> int:
-        return len(self.actions)
-
     @property
     def n_steps(self) -> int:
         """Steps recorded (environment steps spent collecting)."""
         return len(self.actions)
-
-    @property
-    def n_episodes(self) -> int:
-        """Episodes recorded (the last one may be cut by the ``steps`` budget)."""
-        return int(self.episode[-1]) + 1 if len(self.episode) else 0
-
-    @property
-    def unsafe_visits(self) -> int:
-        """Unsafe steps taken while collecting: the price of the data."""
-        return int(self.unsafe.sum())
 
     def episode_starts(self) -> np.ndarray:
         """Index of each episode's first step, int64 of shape (n_episodes,)."""
