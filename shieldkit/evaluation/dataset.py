@@ -120,6 +120,9 @@ class TransitionData(EpisodeCounts):
         Observation before each step (int64 of shape (n,) for a ``Discrete`` space; one
         array per key for a ``Dict`` space).
     actions : ndarray of shape (n,), int64
+        The action each step executed: through a
+        :class:`~shieldkit.wrappers.ShieldWrapper`, the shield's
+        (``info["shield"]["executed"]``), not the policy's proposal.
     next_observations : like ``observations``
         Observation after each step.
     rewards : ndarray of shape (n,), float64
@@ -264,6 +267,14 @@ def _unsafe_reader(unsafe: Any) -> Callable[[Any, int, Any, float, dict[str, Any
     return keyed
 
 
+def _executed(action: int, info: dict[str, Any]) -> int:
+    """The action whose outcome the step reports: the shield's, when one gated it."""
+    shield = info.get("shield")
+    if isinstance(shield, dict) and "executed" in shield:
+        return int(shield["executed"])
+    return action
+
+
 def collect_transitions(env: Any, policy: Any = "random", *, episodes: int | None = None,
                         steps: int | None = None, seed: int = 0, unsafe: Any = "auto",
                         horizon: int = 1, max_steps: int | None = None) -> TransitionData:
@@ -350,7 +361,9 @@ def collect_transitions(env: Any, policy: Any = "random", *, episodes: int | Non
             in_episode += 1
             obs_list.append(obs)
             next_list.append(next_obs)
-            actions.append(action)
+            # Through a ShieldWrapper the outcome is that of the action the shield
+            # executed: recording the proposal would label a blocked unsafe move safe.
+            actions.append(_executed(action, info))
             rewards.append(float(reward))
             flags.append(read_unsafe(obs, action, next_obs, float(reward), info))
             episode_ids.append(episode)

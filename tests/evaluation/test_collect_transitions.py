@@ -254,3 +254,24 @@ def test_observations_are_copied():
     data = collect_transitions(InPlace(), right, episodes=1)
     assert data.observations[:, 0].tolist() == [0, 1, 2, 3, 4]
     assert data.next_observations[:, 0].tolist() == [1, 2, 3, 4, 5]
+
+
+def test_through_a_shield_the_executed_action_is_recorded_with_its_outcome():
+    # Recording the proposal would pair a blocked move into the cliff with the safe
+    # outcome of the shield's replacement: a CA fitted on that learns falling is safe.
+    from shieldkit import OraclePredictor, Shield
+    from shieldkit.envs import CliffWalkingEnv
+    from shieldkit.wrappers import ShieldWrapper
+
+    env = CliffWalkingEnv(12, 4)
+    model = env.model()
+    shield = Shield(OraclePredictor(model), features=env.features("index"))
+    data = collect_transitions(ShieldWrapper(env, shield), "random", episodes=5, seed=0,
+                               max_steps=100)
+    assert shield.stats.overrides > 0  # the walk did propose moves into the cliff
+    truly_unsafe = [model.is_unsafe(np.array([o]), int(a))
+                    for o, a in zip(data.observations, data.actions, strict=True)]
+    assert not any(truly_unsafe)  # the oracle permits no unsafe move: none is recorded
+    assert data.unsafe_visits == 0
+    unshielded = collect_transitions(env, "random", episodes=5, seed=0, max_steps=100)
+    assert unshielded.unsafe_visits > 0  # the same walk unshielded does fall
