@@ -123,7 +123,11 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._decide = shield.decide
         # Asked only when a proposal is blocked and the fallback reads preferences: a
         # learner's preferences (a forward pass of its network) cost far more than a gate.
-        self._source = preferences if shield.fallback.uses_preferences else None
+        # An episodic shield (a risk budget) folds its own state into the decision, which
+        # the scored shortcut below does not reproduce: it is always asked directly.
+        self._source = (preferences if shield.fallback.uses_preferences
+                        and not shield.episodic else None)
+        self._always = preferences if shield.episodic else None
         self._n_actions = shield.n_actions
         self._obs: Any = None
         self._env_mask: np.ndarray | None = None
@@ -166,7 +170,8 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         them always given: a permitted proposal never reads them)."""
         source, mask = self._source, self._env_mask
         if source is None:
-            return self._decide(obs, action, None, mask)
+            prefs = None if self._always is None else self._always(obs)
+            return self._decide(obs, action, prefs, mask)
         if not _is_index(action, self._n_actions):
             return self._decide(obs, action, source(obs), mask)  # decide raises the error
         shield = self.shield

@@ -334,3 +334,32 @@ def test_vector_disabled_partial_reset_keeps_the_other_rows_masks():
     assert env.action_masks()[1].tolist() == [True, True, True, False]
     _, _, _, _, info = env.step(np.array([UP, LEFT]))
     assert info["shield"]["executed"][1] != LEFT
+
+
+def test_a_risk_budget_shield_with_preferences_decides_as_decide_does():
+    # The wrapper's shortcut (score, then ask for preferences only if blocked) must give
+    # decide's answer; for an episodic shield, whose budget enters the decision, it must
+    # not be taken: with an environment mask that removes every action within the budget
+    # the shortcut kept the unavailable proposal.
+    from shieldkit.envs.transition_table import frozen_lake_holes
+    from shieldkit.formal import FiniteMDP, RiskBudgetShield, analyse
+
+    lake_env = gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True)
+    mdp = FiniteMDP.from_gymnasium(lake_env, frozen_lake_holes(lake_env))
+    q = analyse(mdp).action_risk
+    state, prefs = 18, (lambda obs: np.arange(4, dtype=float))
+    answers = []
+    for via_wrapper in (False, True):
+        shield = RiskBudgetShield(mdp, 0.0)
+        shield.start_episode(state)
+        within = q[state] <= shield.budget
+        assert within.any() and not within.all()
+        mask, proposal = ~within, int(np.flatnonzero(within)[0])
+        if via_wrapper:
+            wrapper = ShieldWrapper(lake_env, shield, preferences=prefs)
+            wrapper._env_mask = mask  # as a reset with info["action_mask"] would set it
+            answers.append(wrapper._gate(state, proposal).action)
+        else:
+            answers.append(shield.decide(state, proposal, prefs(state), mask).action)
+    assert answers[0] == answers[1]
+    assert mask[answers[1]]  # an available action
