@@ -34,9 +34,9 @@ class EpisodicAgent(Protocol):
     def propose(self, state: int, mask: np.ndarray | None = None) -> int:
         """An action in ``state`` among the available ones (``mask``, bool, or None)."""
 
-    def preferences(self, state: int) -> np.ndarray:
+    def preferences(self, state: int) -> np.ndarray | None:
         """Preference per action in ``state``, shape (n_actions,) (a Q row): what the
-        "best" fallback maximises."""
+        "best" fallback maximises; None for none (it then takes the least risky)."""
 
     def update(self, state: int, action: int, reward: float, next_state: int,
                next_action: int | None, terminated: bool,

@@ -154,15 +154,16 @@ class _UniformAgent:
     def __init__(self, n_actions: int, seed: int):
         self._n = n_actions
         self._rng = np.random.default_rng(seed)
-        self._none = np.zeros(n_actions)
 
     def propose(self, state: int, mask: np.ndarray | None = None) -> int:
         if mask is None:
             return int(self._rng.integers(self._n))
         return int(self._rng.choice(np.flatnonzero(mask)))
 
-    def preferences(self, state: int) -> np.ndarray:
-        return self._none  # no preference: the "best" fallback breaks the tie by risk
+    def preferences(self, state: int) -> np.ndarray | None:
+        # None, not zeros: without preferences "best" takes the least risky permitted
+        # action; all-equal preferences would take the lowest-numbered one.
+        return None
 
     def update(self, *args: Any, **kwargs: Any) -> None:
         pass
