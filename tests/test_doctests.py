@@ -25,6 +25,8 @@ def _examples(modname: str) -> list[doctest.DocTest]:
     try:
         module = importlib.import_module(modname)
     except ImportError as error:  # an optional extra (numba, stormpy, ...) not installed
+        if (error.name or "shieldkit").partition(".")[0] == "shieldkit":
+            raise  # a broken import inside the package is a failure, not a skip
         pytest.skip(f"{modname} needs {error.name}: {error}")
     tests = doctest.DocTestFinder(exclude_empty=True).find(module, module.__name__)
     # Objects re-exported by a module are found again there: keep their home's copy.

@@ -107,6 +107,9 @@ def _minigrid_config(args: argparse.Namespace) -> Any:
                     check_env_id(env_id, f"argument {flag}: ID")
         config = MiniGridConfig(**overrides)
         check_env_ids(config)
+        from shieldkit.experiments.minigrid import build_learner
+
+        build_learner(config)  # a missing Stable-Baselines3 is one line, before any work
     except (InvalidInputError, ImportError) as exc:
         fail("shieldkit reproduce", str(exc))
     return config

@@ -56,7 +56,7 @@ class MiniGridConfig:
     steps: int | None = None
     root_seed: int = 0
     #: Episodes of the uniformly random walk in ``train_env`` the CA is learned from
-    #: (measured, root seed 0: 200 episodes are ~7,000 steps, ~160 lava deaths, and show
+    #: (measured, root seed 0: 200 episodes are 8,514 steps, 153 lava deaths, and show
     #: all 28 (front cell, action) pairs of the 4 cell types of LavaGapS5).
     collect_episodes: int = 200
     #: An action is permitted when its learned risk is <= threshold. The table's risks

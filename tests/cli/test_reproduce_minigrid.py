@@ -68,3 +68,15 @@ def test_a_tiny_run_writes_results_and_prints_the_paths(tmp_path, capsys):
     data = json.loads((out / "results.json").read_text())
     assert data["config"]["eval_envs"] == ["MiniGrid-LavaCrossingS9N1-v0"]
     assert sum(data["shields"]["LavaCrossingS9N1/ca"]["unsafe"][0]) == 0
+
+
+def test_a_missing_stable_baselines3_is_one_line_before_any_work(tmp_path, capsys,
+                                                                 monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "stable_baselines3", None)
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["reproduce", "minigrid", "--learner", "ppo", "--out", str(out), "--quiet"])
+    assert exit_info.value.code != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'shieldkit[sb3]'" in err[0]
+    assert not (out / "checkpoints").exists()  # failed before creating anything
