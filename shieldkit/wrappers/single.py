@@ -128,6 +128,10 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._source = (preferences if shield.fallback.uses_preferences
                         and not shield.episodic else None)
         self._always = preferences if shield.episodic else None
+        # action_masks() scores a live shield's observation; the step that follows reuses
+        # that scoring (one predictor call, and a failing predictor counted once).
+        self._reuse_scores = not (shield.episodic or shield.is_precomputed)
+        self._scored: tuple[Any, np.ndarray, np.ndarray] | None = None
         self._n_actions = shield.n_actions
         self._obs: Any = None
         self._env_mask: np.ndarray | None = None
@@ -143,6 +147,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)
         self._needs_reset = False
         self._last_decision = None
+        self._scored = None
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -152,6 +157,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # No action_space.contains here: the shield checks the action (a precomputed
         # shield with a dict lookup), which keeps the step close to the bare one.
         decision = self._gate(obs, action)
+        self._scored = None
         executed = decision.action
         next_obs, reward, terminated, truncated, info = self.env.step(executed)
         info["shield"] = {"proposed": decision.proposed, "executed": executed,
@@ -168,14 +174,19 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """The shield's decision on ``action`` in ``obs``. The learner's preferences are
         asked for only when the proposal is blocked (the decision is the same as with
         them always given: a permitted proposal never reads them)."""
-        source, mask = self._source, self._env_mask
-        if source is None:
+        source, mask, scored = self._source, self._env_mask, self._scored
+        if scored is not None and scored[0] is obs and _is_index(action, self._n_actions):
+            risk, permitted = scored[1], scored[2]
+        elif source is None:
             prefs = None if self._always is None else self._always(obs)
             return self._decide(obs, action, prefs, mask)
-        if not _is_index(action, self._n_actions):
+        elif not _is_index(action, self._n_actions):
             return self._decide(obs, action, source(obs), mask)  # decide raises the error
+        else:
+            risk, permitted = self.shield.score(obs)
         shield = self.shield
-        risk, permitted = shield.score(obs)
+        if source is None:
+            return shield.decide_scored(obs, action, risk, permitted, None, mask)
         passes = bool(permitted[action]) and (mask is None or bool(mask[action]))
         prefs = None if passes else source(obs)
         if shield.is_precomputed:  # the table lookup is faster than the scored path
@@ -192,14 +203,21 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """
         if self._needs_reset:
             raise gym.error.ResetNeeded("Cannot call ShieldWrapper.action_masks before reset()")
-        permitted = self.shield.action_mask(self._obs)
+        obs = self._obs
+        if self._reuse_scores:
+            risk, permitted = self.shield.score(obs)
+            self._scored = (obs, risk, permitted.copy())
+        else:
+            permitted = self.shield.action_mask(obs)
+            risk = None
         available = self._env_mask
         if available is not None:
             permitted &= available
         if not permitted.any():
             if available is None:
                 available = np.ones(self.shield.n_actions, dtype=bool)
-            permitted = fallback_mask(self.shield.risk(self._obs), available)
+            permitted = fallback_mask(self.shield.risk(obs) if risk is None else risk,
+                                      available)
         return permitted
 
     @property

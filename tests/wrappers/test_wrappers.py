@@ -9,6 +9,7 @@ from gymnasium.vector import AutoresetMode
 
 from shieldkit import (
     DiscreteIndex,
+    EffectPredictor,
     InvalidInputError,
     LookupTablePredictor,
     OraclePredictor,
@@ -363,3 +364,74 @@ def test_a_risk_budget_shield_with_preferences_decides_as_decide_does():
             answers.append(shield.decide(state, proposal, prefs(state), mask).action)
     assert answers[0] == answers[1]
     assert mask[answers[1]]  # an available action
+
+
+class _TablePredictor(EffectPredictor):
+    """Risks from a fixed table over state indices: NaN, out-of-range and threshold
+    ties included."""
+
+    learns_from_data = False
+
+    def __init__(self, table: np.ndarray | None = None):
+        self.table = table
+
+    def _fit(self, states, actions, unsafe):
+        pass
+
+    def _predict_proba(self, states, actions):
+        return self.table[states[:, 0].astype(int), actions]
+
+
+class _RandomStates(gym.Env):
+    """Each step jumps to a random state index and makes a random set of actions
+    available (``info["action_mask"]``, never empty)."""
+
+    def __init__(self, n_states: int, n_actions: int):
+        self.observation_space = gym.spaces.Box(0, n_states, (1,), dtype=np.float64)
+        self.action_space = gym.spaces.Discrete(n_actions)
+        self._n = n_states
+
+    def _draw(self):
+        mask = self.np_random.random(self.action_space.n) < 0.6
+        mask[self.np_random.integers(self.action_space.n)] = True
+        return np.array([float(self.np_random.integers(self._n))]), {"action_mask": mask}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self._draw()
+
+    def step(self, action):
+        obs, info = self._draw()
+        return obs, 0.0, False, False, info
+
+
+@pytest.mark.parametrize("fallback", ["best", "least-risky"])
+@pytest.mark.parametrize("masks_first", [False, True])
+def test_the_wrapper_decides_as_decide_does_and_counts_once(fallback, masks_first):
+    # The wrapper asks for preferences only when a proposal is blocked and reuses the
+    # scoring of action_masks(); neither may change a decision or a counter.
+    rng = np.random.default_rng(1)
+    table = rng.choice([0.0, 0.3, 0.7, 0.71, 1.0, np.nan, 1.5], size=(12, 4))
+    preferences = rng.normal(size=(12, 4))
+
+    def make_shield():
+        predictor = _TablePredictor(table)
+        predictor.n_features_in_, predictor.n_actions_ = 1, 4
+        return Shield(predictor, fallback=fallback)
+
+    wrapped, twin = make_shield(), make_shield()
+    env = ShieldWrapper(_RandomStates(12, 4), wrapped,
+                        preferences=lambda obs: preferences[int(obs[0])])
+    obs, info = env.reset(seed=0)
+    for _ in range(300):
+        if masks_first:
+            env.action_masks()
+        proposal = int(rng.integers(4))
+        expected = twin.decide(obs, proposal, preferences[int(obs[0])], info["action_mask"])
+        obs, _, _, _, info = env.step(proposal)
+        got = env.last_decision
+        assert (got.action, got.overridden, got.no_safe_action) == (
+            expected.action, expected.overridden, expected.no_safe_action)
+        np.testing.assert_array_equal(got.permitted, expected.permitted)
+    assert vars(wrapped.stats) == vars(twin.stats)
+    assert wrapped.stats.overrides > 0 and wrapped.stats.predictor_failures > 0
