@@ -27,6 +27,7 @@ import numpy as np
 from shieldkit._io import atomic_write
 from shieldkit._validation import check_int, check_positive_float
 from shieldkit.errors import InvalidInputError
+from shieldkit.evaluation.collect import step_unsafe
 
 __all__ = ["EpisodeRecording", "mark_frame", "record_episode", "write_gif"]
 
@@ -54,7 +55,8 @@ class EpisodeRecording:
         Whether the shield replaced the proposal (``info["shield"]["intervened"]``).
     rewards : ndarray of shape (n_steps,), float64
     unsafe : ndarray of shape (n_steps,), bool
-        ``info["cost"] > 0`` (or ``info["unsafe"]``) of each step.
+        Whether each step was unsafe: ``info["unsafe"]``, else ``info["cost"] > 0``
+        (:func:`~shieldkit.evaluation.collect.step_unsafe`, as in every episode loop).
     terminated, truncated : bool
         How the episode ended (``truncated`` also when ``max_steps`` cut it).
     path : pathlib.Path or None
@@ -266,7 +268,7 @@ def record_episode(env: gym.Env, policy: Policy, *, path: str | os.PathLike | No
         executed.append(int(decision["executed"]) if decision else int(action))
         overridden.append(bool(decision["intervened"]) if decision else False)
         rewards.append(float(reward))
-        unsafe.append(bool(info.get("cost", 0.0) > 0 or info.get("unsafe", False)))
+        unsafe.append(step_unsafe(info))
         raw.append(_frame(env, scale))
         if terminated or truncated:
             break
