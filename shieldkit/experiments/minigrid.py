@@ -188,13 +188,21 @@ def check_layouts(shield: Shield, env_id: str, layouts: int) -> dict[str, Any]:
         7), ``unsafe`` (truly unsafe decisions), ``false_permits``, ``false_blocks``,
         ``unseen`` (front-cell types met that the table never saw; the shield fails
         closed on them).
+
+    Raises
+    ------
+    InvalidInputError
+        ``shield`` is not one :func:`ca_shield` builds.
     """
+    features, cell_ids = shield.features, getattr(shield.predictor, "cell_ids_", None)
+    if not isinstance(features, FrontCell) or cell_ids is None:
+        raise InvalidInputError(
+            f"shield == {shield!r}: must be a shield of ca_shield (a FrontCell feature map "
+            f"and a fitted LookupTablePredictor)")
     env = make_lava_env(env_id)
-    features = shield.features
-    assert isinstance(features, FrontCell)  # ca_shield's feature map
     places = unsafe = false_permits = false_blocks = 0
     unseen: set[str] = set()
-    seen = {int(c) for c in shield.predictor.cell_ids_}  # type: ignore[attr-defined]
+    seen = {int(c) for c in cell_ids}
     for layout in range(layouts):
         env.reset(seed=layout)
         for _, _, _, obs, forward_unsafe in layout_views(env):
