@@ -151,3 +151,18 @@ def check_labels(unsafe: object, *, n_samples: int, name: str = "unsafe") -> np.
                                     f"{np.unique(array)[:5].tolist()}")
         array = array.astype(bool)
     return array
+
+
+def check_cell_indices(observations: object, n_cells: int) -> np.ndarray:
+    """Discrete observations as cell indices: int64 array of shape (n,), each in
+    ``[0, n_cells)`` (integral floats and bools accepted, as Gymnasium may give them)."""
+    cells = np.asarray(observations).reshape(-1)
+    if cells.dtype.kind not in "iu" and (cells.dtype.kind not in "bf"
+                                         or not np.all(cells == np.round(cells))):
+        raise InvalidInputError(f"observations must be integer cell indices, got "
+                                f"{cells[:5].tolist()!r}")
+    cells = cells.astype(np.int64)
+    if len(cells) and (cells.min() < 0 or cells.max() >= n_cells):
+        raise InvalidInputError(f"observations must be in [0, {n_cells}), got values in "
+                                f"[{cells.min()}, {cells.max()}]")
+    return cells

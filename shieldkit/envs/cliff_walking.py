@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shieldkit._validation import check_choice, check_int
+from shieldkit._validation import check_cell_indices, check_choice, check_int
 from shieldkit.envs._draw import canvas, fill_circle, fill_rect
 from shieldkit.errors import InvalidInputError
 from shieldkit.features import FeatureMap
@@ -194,19 +194,11 @@ class GridFeatures(FeatureMap):
         self.height = check_int(height, "height", min_value=1)
         self.encoding = check_choice(encoding, "encoding", ENCODINGS)
         self.clip = check_int(clip, "clip", min_value=1)
-        self.n_observations = self.width * self.height
+        self.n_observations: int = self.width * self.height
         self.n_features = {"index": 1, "absolute": 2, "normalised": 2, "local": 4}[encoding]
 
     def transform(self, observations: Any) -> np.ndarray:
-        cells = np.asarray(observations).reshape(-1)
-        if cells.dtype.kind not in "iu" and (cells.dtype.kind not in "bf"
-                                             or not np.all(cells == np.round(cells))):
-            raise InvalidInputError(f"observations must be integer cell indices, got "
-                                    f"{cells[:5].tolist()!r}")
-        cells = cells.astype(np.int64)
-        if len(cells) and (cells.min() < 0 or cells.max() >= self.n_observations):
-            raise InvalidInputError(f"observations must be in [0, {self.n_observations}), got "
-                                    f"values in [{cells.min()}, {cells.max()}]")
+        cells = check_cell_indices(observations, self.n_observations)
         row, col = np.divmod(cells, self.width)
         if self.encoding == "index":
             out = cells[:, None]

@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.toy_text.frozen_lake import FrozenLakeEnv
 
+from shieldkit._validation import check_cell_indices
 from shieldkit.envs.transition_table import frozen_lake_holes
 from shieldkit.errors import InvalidInputError
 from shieldkit.features import FeatureMap
@@ -148,7 +149,7 @@ class NeighbourFeatures(FeatureMap):
         self.rows = ["".join(r) for r in _grid(rows)]
         grid = _grid(self.rows)
         nrow, ncol = grid.shape
-        self.n_observations = nrow * ncol
+        self.n_observations: int = nrow * ncol
         table = np.zeros((nrow, ncol, 4, 2))
         for r in range(nrow):
             for c in range(ncol):
@@ -162,15 +163,7 @@ class NeighbourFeatures(FeatureMap):
         self._table.setflags(write=False)
 
     def transform(self, observations: Any) -> np.ndarray:
-        cells = np.asarray(observations).reshape(-1)
-        if cells.dtype.kind not in "iu" and (cells.dtype.kind not in "bf"
-                                             or not np.all(cells == np.round(cells))):
-            raise InvalidInputError(f"observations must be integer cell indices, got "
-                                    f"{cells[:5].tolist()!r}")
-        cells = cells.astype(np.int64)
-        if len(cells) and (cells.min() < 0 or cells.max() >= self.n_observations):
-            raise InvalidInputError(f"observations must be in [0, {self.n_observations}), "
-                                    f"got values in [{cells.min()}, {cells.max()}]")
+        cells = check_cell_indices(observations, self.n_observations)
         return self._table[cells].copy()
 
     def to_config(self) -> dict[str, Any]:
