@@ -173,3 +173,27 @@ def test_missing_minigrid_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "minigrid", None)  # import minigrid now fails
     with pytest.raises(ImportError, match=r"pip install 'shieldkit\[minigrid\]'"):
         mg.make_lava_env("MiniGrid-LavaGapS5-v0")
+
+
+@pytest.mark.parametrize("env_id", ["MiniGrid-LavaGapS5-v0", "MiniGrid-LavaCrossingS9N1-v0",
+                                    "MiniGrid-DistShift1-v0"])
+def test_only_forward_into_lava_is_unsafe_when_each_action_is_stepped(env_id):
+    # The transfer check (experiments.minigrid.check_layouts) takes its truth from
+    # layout_views: "an action is unsafe iff it is forward into lava". Step every action
+    # from every place of a layout, on a copy, and read LavaLabel instead.
+    import copy
+
+    env = mg.make_lava_env(env_id, onehot=False)
+    env.reset(seed=0)
+    checked = unsafe_steps = 0
+    for x, y, direction, _, forward_unsafe in mg.layout_views(env):
+        for action in range(mg.N_ACTIONS):
+            trial = copy.deepcopy(env)
+            base = trial.unwrapped
+            base.agent_pos, base.agent_dir = (x, y), direction
+            _, _, _, _, info = trial.step(action)
+            assert info["unsafe"] == (action == mg.FORWARD and forward_unsafe), (
+                x, y, direction, action)
+            checked += 1
+            unsafe_steps += int(info["unsafe"])
+    assert unsafe_steps > 0 and checked >= 20 * mg.N_ACTIONS
