@@ -60,6 +60,7 @@ from shieldkit.formal import (
     delta_shield,
     winning_region_shield,
 )
+from tests.formal.test_simulation import ForgetsTheCharge  # one copy of the defect
 
 
 # --------------------------------------------------------------------------- MDPs
@@ -480,16 +481,6 @@ def ignores_one_actions_failures(mdp: FiniteMDP) -> Shield:
             matrix[r, mdp.done] = matrix[r, mdp.done] + p
     return winning_region_shield(FiniteMDP(mdp.n_states, mdp.n_actions, matrix.tocsr(),
                                            mdp.available, mdp.unsafe_states, mdp.initial))
-
-
-class ForgetsTheCharge(RiskBudgetShield):
-    """Defect: the update forgets to subtract q(s, a): b' = min(1, v(s') + b)."""
-
-    def _budget_at(self, s):
-        if self._pending is not None:
-            self._pending = None
-            self.budget = min(1.0, self._v_list[s] + self.budget)
-        return super()._budget_at(s)
 
 
 class PermitsUpToTheEpisodeBound(RiskBudgetShield):
