@@ -251,8 +251,8 @@ def random_mdps(draw: st.DrawFn) -> FiniteMDP:
     integer weights (some stored as explicit zeros), optional FAIL and DONE mass, or no
     outcome at all; some unsafe states, some unavailable actions, maybe an initial
     distribution."""
-    n = draw(st.integers(1, 12), label="n_states")
-    k = draw(st.integers(1, 4), label="n_actions")
+    n = draw(st.integers(1, 12))  # the number of states
+    k = draw(st.integers(1, 4))  # the number of actions
     weights = st.integers(0, 9)
     rows, cols, probs = [], [], []
     # the action of each state that surely has outcomes and is available

@@ -14,6 +14,7 @@ from scipy.special import expit
 
 from shieldkit.errors import InvalidInputError, NotFittedError
 from shieldkit.predictors import MLPPredictor
+from tests._support.float_error import FLOAT32, FLOAT64, risk_error
 
 
 def _recall_and_false_alarms(predictor, data, cut=0.5):
@@ -98,16 +99,24 @@ def test_constant_feature_is_not_divided_by_zero():
     assert np.isfinite(predictor.predict_proba(states, actions)).all()
 
 
-def test_risk_is_float64_and_batches_float32_within_1e5():
+def test_risk_is_float64_and_batches_float32_within_their_rounding_error():
+    """Single states are evaluated in float64, batches in float32 through BLAS, whose
+    summation order depends on the CPU, the block size and the thread count: each result
+    is within the forward-error bound of its precision (tests/_support/float_error.py)
+    of the exact risk, so two results differ by at most the sum of their bounds."""
     states, actions, unsafe = cliff_data()
     predictor = MLPPredictor(epochs=200, remember_unsafe=False).fit(states, actions, unsafe)
     batch = predictor.predict_proba(states, actions)
     single = np.array([predictor.risk(s)[a] for s, a in zip(states, actions, strict=True)])
-    np.testing.assert_allclose(single, batch, rtol=0, atol=1e-5)
-    # large batches (the BLAS-limited path) give the same answers as small ones
+    assert single.dtype == batch.dtype == np.float64
+    bound32 = risk_error(predictor, states, actions, FLOAT32)
+    bound64 = risk_error(predictor, states, actions, FLOAT64)
+    assert np.all(bound32 < 1e-4) and np.all(bound64 < 1e-12)  # far below any margin
+    assert np.all(np.abs(single - batch) <= bound32 + bound64)
+    # large batches (the BLAS-limited path, single-threaded) against small ones
     many = np.tile(states, (10, 1))
-    np.testing.assert_array_equal(predictor.predict_proba(many, np.tile(actions, 10)),
-                                  np.tile(batch, 10))
+    large = predictor.predict_proba(many, np.tile(actions, 10))
+    assert np.all(np.abs(large - np.tile(batch, 10)) <= 2 * np.tile(bound32, 10))
 
 
 def test_extreme_inputs_do_not_overflow():
