@@ -65,14 +65,27 @@ def atomic_write(path: str | os.PathLike, data: str | bytes | Callable[[IO[Any]]
     return path
 
 
+def _file_above(path: Path) -> Path | None:
+    """The nearest existing ancestor of ``path`` if it is not a folder (a file or
+    another non-folder), else None."""
+    for parent in path.parents:
+        if parent.exists():
+            return None if parent.is_dir() else parent
+    return None
+
+
 def check_writable_dir(path: str | os.PathLike, *, name: str = "out") -> Path:
     """Return ``path`` as a folder that exists or can be created and that accepts files.
+
+    The folder (and its missing parents) is created, and a temporary file is written
+    into it and removed.
 
     Raises
     ------
     InvalidInputError
-        If ``path`` is an existing file, or the folder cannot be created or written to.
-        Callers check this before a long computation, not after it.
+        If ``path`` is an existing file or lies under one, or the folder cannot be
+        created or written to. Callers check this before a long computation, not after
+        it.
     """
     from shieldkit.errors import InvalidInputError
 
@@ -80,9 +93,45 @@ def check_writable_dir(path: str | os.PathLike, *, name: str = "out") -> Path:
     if path.exists() and not path.is_dir():
         raise InvalidInputError(f"{name} == {str(path)!r} is an existing file, expected a "
                                 f"folder (or a path where one can be created)")
+    above = _file_above(path)
+    if above is not None:
+        raise InvalidInputError(f"{name} == {str(path)!r} lies under {str(above)!r}, which "
+                                f"is a file, not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise InvalidInputError(f"{name} == {str(path)!r} cannot be written to: "
+                                f"{exc.strerror or exc}") from None
+    return path
+
+
+def check_writable_file(path: str | os.PathLike, *, name: str = "out") -> Path:
+    """Return ``path`` as a file path that :func:`atomic_write` can write.
+
+    ``path`` must not be a folder; its folder is created if missing and must accept a
+    temporary file (written and removed here), which is what :func:`atomic_write`
+    needs. An existing file at ``path`` is left as it is.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``path`` is a folder, lies under a file, or its folder cannot be created or
+        written to. Callers check this before a long computation, not after it.
+    """
+    from shieldkit.errors import InvalidInputError
+
+    path = Path(path)
+    if path.is_dir():
+        raise InvalidInputError(f"{name} == {str(path)!r} is a folder, expected a file path")
+    above = _file_above(path)
+    if above is not None:
+        raise InvalidInputError(f"{name} == {str(path)!r} lies under {str(above)!r}, which "
+                                f"is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path.parent):
             pass
     except OSError as exc:
         raise InvalidInputError(f"{name} == {str(path)!r} cannot be written to: "

@@ -12,32 +12,54 @@ from shieldkit.errors import InvalidInputError
 _COLLECTION_KEY = 2**32 - 1
 
 
+def check_seed(seed: object, name: str = "root_seed") -> int:
+    """``seed`` as an int >= 0, the seeds numpy's ``SeedSequence`` accepts.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``seed`` is not an int (a bool is not) or is negative; the message names
+        ``name``.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise InvalidInputError(f"{name} == {seed!r}, must be an int >= 0")
+    return int(seed)
+
+
 def check_random_state(seed: object) -> np.random.Generator:
-    """Turn None, an int or a Generator into a ``numpy.random.Generator``.
+    """Turn None, an int >= 0 or a Generator into a ``numpy.random.Generator``.
 
     A Generator is returned as it is (shared, not copied), as scikit-learn's
     ``check_random_state`` does for a ``RandomState``.
     """
     if isinstance(seed, np.random.Generator):
         return seed
-    if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
-        return np.random.default_rng(None if seed is None else int(seed))
-    raise InvalidInputError(f"seed == {seed!r}, must be None, an int or a numpy Generator")
+    if seed is None:
+        return np.random.default_rng(None)
+    if isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
+        return np.random.default_rng(check_seed(seed, "seed"))
+    raise InvalidInputError(f"seed == {seed!r}, must be None, an int >= 0 or a numpy "
+                            f"Generator")
 
 
 def derive_seeds(root_seed: int, n: int) -> list[int]:
     """``n`` independent 32-bit seeds from one root seed (numpy ``SeedSequence.spawn``).
 
     The i-th seed does not depend on ``n``: more seeds extend the list.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``root_seed`` is not an int >= 0.
     """
-    children = np.random.SeedSequence(root_seed).spawn(n)
+    children = np.random.SeedSequence(check_seed(root_seed)).spawn(n)
     return [int(child.generate_state(1)[0]) for child in children]
 
 
 def collection_seed(root_seed: int) -> int:
     """The seed of data collection: a child of ``root_seed`` distinct from every agent's
     (agents get the children 0, 1, ... of :func:`derive_seeds`)."""
-    child = np.random.SeedSequence(root_seed, spawn_key=(_COLLECTION_KEY,))
+    child = np.random.SeedSequence(check_seed(root_seed), spawn_key=(_COLLECTION_KEY,))
     return int(child.generate_state(1)[0])
 
 

@@ -1,4 +1,5 @@
-"""Argument parsing for the ``shieldkit`` command: one clear line per input error.
+"""Argument parsing for the ``shieldkit`` command: one clear line per input error, and
+the exit statuses.
 
 Every error names the argument, gives the value and says what was expected, in one line
 (``shieldkit reproduce: error: argument --seeds: 'abc' is not an int >= 1``), and is
@@ -9,12 +10,52 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from typing import NoReturn
 
+#: Exit statuses of ``shieldkit`` (the same for every subcommand).
+EXIT_OK = 0
+#: ``shieldkit verify`` found false permits (the report is written).
+EXIT_FALSE_PERMITS = 1
+#: Bad input: an argument, an ``--out`` that cannot be written or holds another run, a
+#: ``--shield`` file that cannot be loaded; one line on stderr, before any work.
+EXIT_BAD_INPUT = 2
+#: An unexpected error (a bug, or the system failing, for example a full disk); the
+#: traceback is printed.
+EXIT_INTERNAL = 3
+#: Interrupted (Ctrl-C, SIGINT): one line on stderr says what was kept (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+#: The exit statuses, for the ``--help`` epilogs.
+EXIT_CODES = f"""exit status:
+  {EXIT_OK}    success
+  {EXIT_FALSE_PERMITS}    verify: the shield permits an unsafe action (false permits found)
+  {EXIT_BAD_INPUT}    bad input (an argument, an --out that cannot be written or holds another
+       run, a --shield file that cannot be loaded): one line on stderr, before any work
+  {EXIT_INTERNAL}    unexpected error (a bug, or the system, e.g. a full disk): traceback on stderr
+  {EXIT_INTERRUPTED}  interrupted (Ctrl-C): one line on stderr; reproduce keeps the finished runs
+       and prints the command that resumes
+Set SHIELDKIT_TRACEBACK=1 to see the traceback of a bad-input error too."""
+
+
+class Interrupted(Exception):
+    """A subcommand was interrupted; ``str(exc)`` is the one line that says what was kept
+    and how to go on (printed by ``shieldkit.cli.main``, exit status 130)."""
+
+
+def ignore_sigint() -> None:
+    """Ignore SIGINT in this process: the initializer of the worker processes. A Ctrl-C
+    at a terminal signals the whole process group; the parent alone stops the run (and
+    joblib ends its workers), so no worker prints a traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
 
 class Parser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one line (the usage is left to ``--help``)."""
+    """An ``ArgumentParser`` whose errors are one line (the usage is left to ``--help``),
+    and whose ``--help`` ends with the exit statuses."""
+
+    def format_help(self) -> str:
+        return f"{super().format_help().rstrip()}\n\n{EXIT_CODES}\n"
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -49,6 +90,19 @@ def non_negative_int(text: str) -> int:
 def any_int(text: str) -> int:
     """Any int."""
     return _int(text, "an int")
+
+
+#: Seeds are ints in [0, 2**63): numpy's SeedSequence takes no negative seed, torch's
+#: generator none of 2**64 or more.
+SEED_LIMIT = 2**63
+
+
+def seed(text: str) -> int:
+    """A seed: an int >= 0 and < 2**63."""
+    value = _int(text, "an int >= 0 and < 2**63", 0)
+    if value >= SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an int >= 0 and < 2**63")
+    return value
 
 
 def jobs(text: str) -> int:

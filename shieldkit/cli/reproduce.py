@@ -1,16 +1,36 @@
 """``shieldkit reproduce cliff|cartpole|frozenlake|minigrid``: the paper's experiments,
-the FrozenLake formal-shield reproduction and the MiniGrid lava transfer, end to end."""
+the FrozenLake formal-shield reproduction and the MiniGrid lava transfer, end to end.
+
+The output folder holds one configuration (its ``run.json``): a rerun of the same one
+resumes from the kept runs and says how many it reuses; another configuration is refused
+in one line unless ``--fresh``. Ctrl-C ends in one line with the number of runs kept
+and the command that resumes (exit status 130).
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import os
+import shlex
 import sys
 import time
+import warnings
 from typing import Any
 
-from shieldkit.cli._args import Parser, any_int, fail, jobs, positive_int
+from shieldkit.cli._args import (
+    EXIT_OK,
+    Interrupted,
+    Parser,
+    fail,
+    ignore_sigint,
+    jobs,
+    positive_int,
+    seed,
+)
+
+PROG = "shieldkit reproduce"
 
 #: The reproductions ``shieldkit reproduce`` runs.
 ENVS = ("cliff", "cartpole", "frozenlake", "minigrid")
@@ -39,8 +59,9 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
     budget.add_argument("--steps", type=positive_int,
                         help="minigrid: environment steps per agent instead of episodes "
                              f"(default {DEEP_STEPS} for the deep learners)")
-    parser.add_argument("--root-seed", type=any_int, dest="root_seed",
-                        help="root seed every run's seed derives from (default 0)")
+    parser.add_argument("--root-seed", type=seed, dest="root_seed",
+                        help="root seed every run's seed derives from, an int >= 0 "
+                             "(default 0)")
     parser.add_argument("--algorithm", choices=("sarsa", "q-learning"),
                         help="tabular learner (default sarsa, the paper's)")
     minigrid = parser.add_argument_group("minigrid only")
@@ -55,7 +76,12 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
                                "every lava map for the random learner, "
                                f"{DEEP_EVAL_ENV} for the others)")
     parser.add_argument("--out", help="output folder (default runs/<env>; minigrid with a "
-                                      "--learner other than random: runs/minigrid-<learner>)")
+                                      "--learner other than random: runs/minigrid-<learner>)."
+                                      " It holds one configuration: a rerun of the same "
+                                      "resumes from its finished runs, another is refused")
+    parser.add_argument("--fresh", action="store_true",
+                        help="discard the run --out holds (its checkpoints/, run.json, "
+                             "results.json, summary.md and figures) and start anew")
     parser.add_argument("--jobs", type=jobs, default=os.cpu_count() or 1,
                         help="worker processes, -1 for every core (default: every core)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no table")
@@ -67,7 +93,7 @@ def _minigrid_only(args: argparse.Namespace) -> None:
     for flag, name in (("--learner", "learner"), ("--train-env", "train_env"),
                        ("--eval-env", "eval_env"), ("--steps", "steps")):
         if getattr(args, name) is not None:
-            fail("shieldkit reproduce", f"argument {flag}: applies to minigrid only, not "
+            fail(PROG, f"argument {flag}: applies to minigrid only, not "
                                         f"{args.env}")
 
 
@@ -82,7 +108,7 @@ def _minigrid_config(args: argparse.Namespace) -> Any:
     overrides: dict[str, Any] = {"learner": learner}
     if args.algorithm is not None:
         if learner != "tabular":
-            fail("shieldkit reproduce", f"argument --algorithm: applies to the tabular "
+            fail(PROG, f"argument --algorithm: applies to the tabular "
                                         f"learner only, not --learner {learner}")
         overrides["learner_params"] = {"algorithm": args.algorithm}
     if args.steps is not None:
@@ -111,45 +137,83 @@ def _minigrid_config(args: argparse.Namespace) -> Any:
 
         build_learner(config)  # a missing Stable-Baselines3 is one line, before any work
     except (InvalidInputError, ImportError) as exc:
-        fail("shieldkit reproduce", str(exc))
+        fail(PROG, str(exc))
     return config
 
 
-def run(args: argparse.Namespace) -> int:
-    from shieldkit._io import check_writable_dir
-    from shieldkit.errors import InvalidInputError
+def _config(args: argparse.Namespace) -> Any:
+    """The configuration of the arguments (minigrid's checked before any work)."""
+    if args.env == "minigrid":
+        return _minigrid_config(args)
+    _minigrid_only(args)
+    from shieldkit.experiments import reproduce as experiments
 
-    config: Any = None  # one of the reproductions' configuration dataclasses
-    if args.env != "minigrid":
-        _minigrid_only(args)
-    else:
-        config = _minigrid_config(args)
-    folder = args.env
-    if args.env == "minigrid" and args.learner not in (None, "random"):
-        folder = f"minigrid-{args.learner}"  # one per learner: none overwrites another
-    out = args.out or os.path.join("runs", folder)
-    try:  # before any computation: a run must not end in a write error
-        check_writable_dir(out, name="--out")
-        check_writable_dir(os.path.join(out, "checkpoints"), name="--out")
-    except InvalidInputError as exc:
-        fail("shieldkit reproduce", str(exc))
-    from shieldkit.experiments.reproduce import CartPoleConfig, CliffConfig, FrozenLakeConfig
+    config_cls = {"cliff": experiments.CliffConfig, "cartpole": experiments.CartPoleConfig,
+                  "frozenlake": experiments.FrozenLakeConfig}[args.env]
+    overrides = {name: getattr(args, name) for name in ("seeds", "episodes", "root_seed")
+                 if getattr(args, name) is not None}
+    config = config_cls()
+    if args.algorithm is not None:
+        overrides["agent"] = dataclasses.replace(config.agent, algorithm=args.algorithm)
+    return dataclasses.replace(config, **overrides)
+
+
+def _ignore_cancelled_tasks() -> None:
+    """Hide joblib's warning that the tasks of an abandoned run were cancelled (the
+    interrupt line says what was kept); joblib issues it when an interrupted run's
+    generator is closed, which happens only when it is collected."""
+    warnings.filterwarnings("ignore", message=r"\d+ tasks (have been|which were) ",
+                            category=UserWarning, module=r"joblib\.")
+
+
+def _resume_command(args: argparse.Namespace) -> str:
+    """The command line as given, without ``--fresh`` (which would discard the runs)."""
+    kept = [a for a in args.argv if not (a.startswith("--f") and "--fresh".startswith(a))]
+    return "shieldkit " + shlex.join(kept)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shieldkit.errors import InvalidInputError
+    from shieldkit.experiments.reproduce import RunFolder, planned_runs
     from shieldkit.experiments.reproduce import run as run_experiment
 
-    if config is None:
-        config_cls = {"cliff": CliffConfig, "cartpole": CartPoleConfig,
-                      "frozenlake": FrozenLakeConfig}[args.env]
-        overrides = {name: getattr(args, name) for name in ("seeds", "episodes", "root_seed")
-                     if getattr(args, name) is not None}
-        config = config_cls()
-        if args.algorithm is not None:
-            overrides["agent"] = dataclasses.replace(config.agent, algorithm=args.algorithm)
-        config = dataclasses.replace(config, **overrides)
+    config = _config(args)
+    folder_name = args.env
+    if args.env == "minigrid" and args.learner not in (None, "random"):
+        folder_name = f"minigrid-{args.learner}"  # one per learner: none overwrites another
+    out = args.out or os.path.join("runs", folder_name)
+    try:  # before any computation: a run must not end in a write error or mix two runs
+        folder = RunFolder.open(out, args.env, config, fresh=args.fresh, name="--out",
+                                hint="choose a new --out, or add --fresh to discard that run")
+    except InvalidInputError as exc:
+        fail(PROG, str(exc))
+    total = planned_runs(config)
+    reused = folder.kept()
+    if reused:
+        sys.stderr.write(f"resuming: {reused} of {total} runs reused from {out}\n")
     progress = not args.quiet and sys.stderr.isatty()
     start = time.perf_counter()
-    results = run_experiment(config, jobs=args.jobs, progress=progress,
-                             checkpoint_dir=os.path.join(out, "checkpoints"))
-    paths = results.write(out)
+    from joblib import parallel_config
+
+    interrupted = False
+    with warnings.catch_warnings():
+        _ignore_cancelled_tasks()
+        try:
+            # The worker processes ignore SIGINT (see ignore_sigint); the initializer is
+            # a parameter of joblib's loky backend (its executor's).
+            with parallel_config(backend="loky", initializer=ignore_sigint):
+                results = run_experiment(config, jobs=args.jobs, progress=progress,
+                                         checkpoint_dir=folder.checkpoints)
+            paths = folder.write(results)
+        except KeyboardInterrupt:
+            interrupted = True
+        if interrupted:  # out of the except block: the interrupted frames are released
+            gc.collect()
+    if interrupted:
+        _ignore_cancelled_tasks()  # the process is about to exit: the filter stays
+        raise Interrupted(f"{PROG}: interrupted: {folder.kept()} of {total} runs finished "
+                          f"and kept in {folder.checkpoints}; resume with: "
+                          f"{_resume_command(args)}")
     elapsed = time.perf_counter() - start
     if not args.quiet:
         cut = "## The learned table" if args.env == "minigrid" else "## Predictors"
@@ -160,4 +224,4 @@ def run(args: argparse.Namespace) -> int:
     print(f"{args.env}: {len(results.comparison.seeds)} seeds x {budget} in {elapsed:.1f} s")
     for kind, path in paths.items():
         print(f"{kind}: {path}")
-    return 0
+    return EXIT_OK

@@ -1,6 +1,8 @@
 """``shieldkit verify cliff|cartpole``: check a shield against the environment's oracle.
 
-Exit status 0 when there is no false permit, 1 otherwise, 2 for bad input.
+Exit status 0 when there is no false permit, 1 otherwise, 2 for bad input: every
+argument is checked, ``--out`` tried for writing and a ``--shield`` file loaded before
+any work.
 """
 
 from __future__ import annotations
@@ -10,13 +12,15 @@ from pathlib import Path
 from typing import Any
 
 from shieldkit.cli._args import (
+    EXIT_FALSE_PERMITS,
+    EXIT_OK,
     Parser,
-    any_int,
     existing_file,
     fail,
     non_negative_int,
     positive_int,
     probability,
+    seed,
 )
 
 PROG = "shieldkit verify"
@@ -38,7 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
                         default=None,
                         help="cliff state encoding of ca-mlp and table (default local)")
     parser.add_argument("--threshold", type=probability, default=0.7)
-    parser.add_argument("--seed", type=any_int, default=0)
+    parser.add_argument("--seed", type=seed, default=0,
+                        help="root seed of the reproduction's shield and of the cartpole "
+                             "samples, an int >= 0 (default 0)")
     parser.add_argument("--all-cells", action="store_true",
                         help="cliff: also the cliff cells and the goal, where no agent acts")
     parser.add_argument("--all-actions", action="store_true",
@@ -59,13 +65,35 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
     return parser
 
 
-def _cliff(args: argparse.Namespace) -> tuple[Any, Any, list, Any, dict]:
+#: Actions of each environment, which a ``--shield`` must score.
+N_ACTIONS = {"cliff": 4, "cartpole": 2}
+
+
+def _load_shield(args: argparse.Namespace) -> Any:
+    """The ``--shield`` file loaded, and checked against the environment (None without
+    one); a file that cannot be loaded is one line, exit status 2."""
+    from shieldkit.errors import InvalidInputError, PersistenceError
+    from shieldkit.shield import check_n_actions, load_shield
+
+    if args.shield is None:
+        return None
+    try:
+        shield = load_shield(args.shield)
+    except PersistenceError as exc:
+        fail(PROG, f"argument --shield: {exc}")
+    try:
+        check_n_actions(shield, N_ACTIONS[args.env])
+    except InvalidInputError as exc:
+        fail(PROG, f"argument --shield: {str(args.shield)!r} does not fit {args.env}: {exc}")
+    return shield
+
+
+def _cliff(args: argparse.Namespace, loaded: Any) -> tuple[Any, Any, list, Any, dict]:
     from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingModel
     from shieldkit.experiments.shields import reproduction_shields
-    from shieldkit.shield import load_shield
 
-    if args.shield is not None:
-        shield, meta = load_shield(args.shield), {"shield_path": str(args.shield)}
+    if loaded is not None:
+        shield, meta = loaded, {"shield_path": str(args.shield)}
     else:
         encoding = args.encoding or "local"
         shield = reproduction_shields("cliff", encoding=encoding, threshold=args.threshold,
@@ -83,19 +111,19 @@ def _cliff(args: argparse.Namespace) -> tuple[Any, Any, list, Any, dict]:
     return shield, CliffWalkingModel(12, 4), cells, {"actions": available}, meta
 
 
-def _cartpole(args: argparse.Namespace) -> tuple[Any, Any, list, Any, dict]:
+def _cartpole(args: argparse.Namespace, loaded: Any) -> tuple[Any, Any, list, Any, dict]:
     from shieldkit.discretize import Boxes
     from shieldkit.envs.cartpole import SAMPLE_BOUNDS, CartPoleHorizonModel, CartPoleModel
     from shieldkit.experiments.shields import reproduction_shields
-    from shieldkit.shield import Shield, load_shield
+    from shieldkit.shield import Shield
 
     model = (CartPoleModel(setup="full") if args.horizon == 0
              else CartPoleHorizonModel(setup="full", horizon=args.horizon))
     boxes = Boxes.paper_cartpole()
     meta: dict[str, Any] = {"environment": "cart-pole (full setup)",
                             "oracle": f"{type(model).__name__}(horizon={args.horizon})"}
-    if args.shield is not None:
-        shield = load_shield(args.shield)
+    if loaded is not None:
+        shield = loaded
         meta["shield_path"] = str(args.shield)
     else:
         name = args.predictor if args.horizon == 0 else f"{args.predictor}-h"
@@ -123,16 +151,22 @@ def _cartpole(args: argparse.Namespace) -> tuple[Any, Any, list, Any, dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from shieldkit._io import check_writable_file
+    from shieldkit.errors import InvalidInputError
     from shieldkit.verification import verify
 
     if args.env == "cliff" and (args.certify or args.horizon):
         fail(PROG, "--certify and --horizon apply to cartpole only")
-    if args.out is not None and args.out.is_dir():
-        fail(PROG, f"--out == {str(args.out)!r} is a folder, expected a file path")
-    shield, oracle, states, extra, meta = (_cliff if args.env == "cliff" else _cartpole)(args)
-    report = verify(shield, oracle, states, metadata=meta, **extra)
     name = "shield" if args.shield is not None else args.predictor
     out = args.out if args.out is not None else Path(f"verify-{args.env}-{name}.json")
+    try:  # before any computation: the report must not end in a write error
+        check_writable_file(out, name="--out")
+    except InvalidInputError as exc:
+        fail(PROG, str(exc))
+    loaded = _load_shield(args)
+    shield, oracle, states, extra, meta = (_cliff if args.env == "cliff"
+                                           else _cartpole)(args, loaded)
+    report = verify(shield, oracle, states, metadata=meta, **extra)
     path = report.write(out)
     if not args.quiet:
         print(report.summary())
@@ -142,4 +176,4 @@ def run(args: argparse.Namespace) -> int:
                   f"{certified['certified_pairs']} of {certified['cells']} cells x "
                   f"{shield.n_actions} actions (per action {certified['per_action']})")
     print(path)
-    return 0 if report.ok else 1
+    return EXIT_OK if report.ok else EXIT_FALSE_PERMITS

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,7 +24,7 @@ from shieldkit.evaluation.collect import Transitions, collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import Comparison
 from shieldkit.experiments.ca_cost import ca_cost, collection_cost
-from shieldkit.experiments.cliff import fit_timed
+from shieldkit.experiments.cliff import background, fit_timed
 from shieldkit.experiments.configs import CartPoleConfig
 from shieldkit.experiments.metrics import recall_precision
 from shieldkit.experiments.results import Results
@@ -71,6 +70,13 @@ def cartpole_shields(config: CartPoleConfig, data: Transitions
     shields["oracle-h"] = _OracleFactory(config, horizon=config.horizon)
     _cartpole_quality(config, shields, quality)
     return shields, quality
+
+
+def cartpole_shield_names(config: CartPoleConfig) -> list[str]:
+    """The shields :func:`run_cartpole` compares, ``"none"`` first, in its order: each
+    runs ``config.seeds`` agents (one-step and ``-h`` horizon labels, as
+    :func:`cartpole_shields` names them)."""
+    return ["none", "ca-mlp", "table", "ca-mlp-h", "table-h", "oracle", "oracle-h"]
 
 
 def _cartpole_quality(config: CartPoleConfig, shields: dict[str, Any],
@@ -138,7 +144,7 @@ def run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
                   fingerprint=repr(config), meta={"env": "cartpole"})
     env = _CartPoleFactory(config)
     start = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    with background() as pool:
         fitting = pool.submit(_fit_and_judge, config, data)
         # oracle-h first: its look-ahead makes its runs the longest
         first = compare(env, oracles, first=("oracle-h",), **common)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -93,15 +95,26 @@ def _fit_mlp_shield(config: CliffConfig, data: Transitions, encoding: str
     return Shield(mlp, config.threshold, config.fallback, GridFeatures(fw, fh, encoding)), seconds
 
 
+def _mlp_name(config: CliffConfig, encoding: str) -> str:
+    return "ca-mlp" if encoding == config.encoding else f"ca-mlp-{encoding}"
+
+
 def _learned_shields(config: CliffConfig, data: Transitions
                      ) -> tuple[dict[str, Shield], dict[str, float]]:
     """The CA-MLPs (one per encoding) and their fit times."""
     shields: dict[str, Shield] = {}
     seconds: dict[str, float] = {}
     for encoding in (config.encoding, *config.other_encodings):
-        name = "ca-mlp" if encoding == config.encoding else f"ca-mlp-{encoding}"
+        name = _mlp_name(config, encoding)
         shields[name], seconds[name] = _fit_mlp_shield(config, data, encoding)
     return shields, seconds
+
+
+def cliff_shield_names(config: CliffConfig) -> list[str]:
+    """The shields :func:`run_cliff` compares, ``"none"`` first, in its order: each
+    runs ``config.seeds`` agents."""
+    learned = [_mlp_name(config, e) for e in (config.encoding, *config.other_encodings)]
+    return list(dict.fromkeys(["none", *learned, "table", "oracle"]))
 
 
 def _quality(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
@@ -210,7 +223,7 @@ def run_cliff(config: CliffConfig, jobs: int, progress: bool,
                   fingerprint=repr(config), meta={"env": "cliff"})
     env = _CliffFactory(fw, fh, config.walls)
     start = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    with background() as pool:
         fitting = pool.submit(_timed, _learned_shields, config, data)
         first = compare(env, exact, **common)
         (learned, learned_seconds), timings["fit"] = fitting.result()
@@ -247,6 +260,21 @@ def _quality_and_figures(config: CliffConfig, data: Transitions, shields: dict[s
     curve = cliff_ca_curve(config, data, shields.get("ca-mlp"))
     new_figure()  # loads matplotlib now, for the figure written at the end
     return quality, curve
+
+
+@contextlib.contextmanager
+def background() -> Iterator[ThreadPoolExecutor]:
+    """A one-thread pool for the work that overlaps training (fits, imports). On an
+    exception (Ctrl-C) it cancels what is queued and does not wait for the running task,
+    so the error reaches the caller at once; the interpreter finishes that task before
+    it exits."""
+    pool = ThreadPoolExecutor(max_workers=1)
+    try:
+        yield pool
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _timed(function: Any, *args: Any) -> tuple[Any, float]:

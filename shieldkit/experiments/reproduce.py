@@ -6,28 +6,74 @@ predictors, train SARSA agents in the full setup with and without shields, repor
 the figures. ``run(MiniGridConfig())`` (the MiniGrid lava transfer,
 :mod:`shieldkit.experiments.minigrid`) returns a
 :class:`~shieldkit.experiments.minigrid_report.MiniGridResults` with the same interface.
+:func:`planned_runs` counts the (map, shield, seed) runs of a configuration, and
+:class:`RunFolder` keeps one configuration per output folder (``shieldkit reproduce``
+uses both).
 """
 
 from __future__ import annotations
 
 import os
 
-from shieldkit.experiments.cartpole import cartpole_data, cartpole_shields, run_cartpole
-from shieldkit.experiments.cliff import cliff_data, cliff_shields, run_cliff
+from shieldkit.experiments.cartpole import (
+    cartpole_data,
+    cartpole_shield_names,
+    cartpole_shields,
+    run_cartpole,
+)
+from shieldkit.experiments.cliff import cliff_data, cliff_shield_names, cliff_shields, run_cliff
 from shieldkit.experiments.configs import PAPER, CartPoleConfig, CliffConfig, FrozenLakeConfig
 from shieldkit.experiments.frozenlake import frozenlake_data, frozenlake_shields, run_frozenlake
 from shieldkit.experiments.frozenlake_report import FrozenLakeResults
 from shieldkit.experiments.minigrid_config import MiniGridConfig
 from shieldkit.experiments.minigrid_report import MiniGridResults
-from shieldkit.experiments.results import Results
+from shieldkit.experiments.results import Results, RunFolder
 
 __all__ = ["PAPER", "CartPoleConfig", "CliffConfig", "FrozenLakeConfig", "FrozenLakeResults",
-           "MiniGridConfig", "MiniGridResults", "Results", "cartpole_data", "cartpole_shields",
-           "cliff_data", "cliff_shields", "frozenlake_data", "frozenlake_shields", "run"]
+           "MiniGridConfig", "MiniGridResults", "Results", "RunFolder", "cartpole_data",
+           "cartpole_shields", "cliff_data", "cliff_shields", "frozenlake_data",
+           "frozenlake_shields", "planned_runs", "run"]
+
+Config = CliffConfig | CartPoleConfig | FrozenLakeConfig | MiniGridConfig
 
 
-def run(config: CliffConfig | CartPoleConfig | FrozenLakeConfig | MiniGridConfig, *,
-        jobs: int = 1, progress: bool = False,
+def _frozenlake_shield_names(config: FrozenLakeConfig) -> list[str]:
+    """The shields of one map, as :func:`frozenlake_shields` names them, ``"none"``
+    first."""
+    names = ["none", "oracle", "winning-region",
+             *(f"delta-{d:g}" for d in config.deltas),
+             *(f"budget-{b:g}" for b in config.budgets),
+             *(f"learned-delta-{d:g}" for d in config.learned_deltas),
+             *(f"learned-budget-{b:g}" for b in config.learned_budgets), "ca-mlp"]
+    return list(dict.fromkeys(names))
+
+
+def planned_runs(config: Config) -> int:
+    """How many (map, shield, seed) runs :func:`run` trains for ``config``, the
+    unshielded ones included: each is one checkpoint file.
+
+    Parameters
+    ----------
+    config : CliffConfig, CartPoleConfig, FrozenLakeConfig or MiniGridConfig
+
+    Returns
+    -------
+    int
+    """
+    if isinstance(config, CliffConfig):
+        return len(cliff_shield_names(config)) * config.seeds
+    if isinstance(config, CartPoleConfig):
+        return len(cartpole_shield_names(config)) * config.seeds
+    if isinstance(config, FrozenLakeConfig):
+        maps = len(dict.fromkeys(name for name, _ in config.maps))
+        return len(_frozenlake_shield_names(config)) * config.seeds * maps
+    if isinstance(config, MiniGridConfig):
+        return 2 * config.seeds * len(dict.fromkeys(config.eval_envs))  # none and ca
+    raise TypeError(f"config must be a CliffConfig, CartPoleConfig, FrozenLakeConfig or "
+                    f"MiniGridConfig, got {type(config)}")
+
+
+def run(config: Config, *, jobs: int = 1, progress: bool = False,
         checkpoint_dir: str | os.PathLike | None = None) -> Results | MiniGridResults:
     """Run one reproduction.
 

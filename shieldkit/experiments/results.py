@@ -1,16 +1,21 @@
 """What a reproduction produced, and the files it writes (results.json, summary.md, a
-figure like the paper's Fig. 5/6)."""
+figure like the paper's Fig. 5/6), into a :class:`RunFolder` that holds one
+configuration."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import os
+import re
+import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from shieldkit._io import atomic_write, jsonable
+from shieldkit._io import atomic_write, check_writable_dir, jsonable
+from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.ca_curve import CALearningCurve
 from shieldkit.evaluation.comparison import Comparison
 from shieldkit.experiments.ca_cost import ca_cost_markdown
@@ -163,3 +168,215 @@ def _title(results: Results) -> str:
     name = "Cliff Walking" if results.env == "cliff" else "Cart Pole"
     return (f"{name}: {len(results.comparison.seeds)} agents per shield, mean and min-max "
             f"(window {results.config.smoothing})")
+
+
+#: The file of a run folder that records the configuration it holds (:class:`RunFolder`).
+RUN_FILE = "run.json"
+_RUN_FORMAT = "shieldkit-run"
+_RUN_FORMAT_VERSION = 1
+#: The reproductions whose figures a run folder may hold (``<env>_*.png``).
+_ENVS = ("cliff", "cartpole", "frozenlake", "minigrid")
+
+
+class _Writable(Protocol):
+    def write(self, out_dir: str | os.PathLike) -> dict[str, Path]: ...
+
+
+def config_record(config: Any) -> dict[str, Any]:
+    """A configuration dataclass as plain JSON values (tuples as lists), as ``run.json``
+    and ``results.json`` store it."""
+    # A value JSON does not know (an object in learner_params) is compared by its repr,
+    # without the object's address, which differs between sessions.
+    record: dict[str, Any] = json.loads(json.dumps(
+        jsonable(dataclasses.asdict(config)),
+        default=lambda value: re.sub(r" at 0x[0-9a-fA-F]+", "", repr(value))))
+    return record
+
+
+def _shieldkit_version() -> str:
+    # The package is imported before any of its modules runs; its facade is not imported
+    # from here (the layers point one way).
+    return str(getattr(sys.modules.get("shieldkit"), "__version__", "unknown"))
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value, sort_keys=True)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+@dataclass
+class RunFolder:
+    """The output folder of one reproduction: one configuration, its checkpoints, and the
+    files written from its one ``results.json``.
+
+    ``run.json`` records the reproduction, its configuration and the shieldkit version,
+    written (atomically) before any run starts. :meth:`open` refuses a folder that holds
+    another configuration, or shieldkit output that records none, unless ``fresh``;
+    :meth:`write` removes the files of earlier writes (``results.json``, ``summary.md``,
+    ``<env>_*.png`` and those ``run.json`` lists) before writing new ones, so the summary
+    and the figures in the folder always come from the ``results.json`` beside them (or
+    are absent, after an interrupted write).
+
+    Attributes
+    ----------
+    path : pathlib.Path
+    env : str
+        ``"cliff"``, ``"cartpole"``, ``"frozenlake"`` or ``"minigrid"``.
+    config : dict
+        :func:`config_record` of the configuration.
+    version : str
+        The shieldkit version that writes the folder.
+    files : list of str
+        Names (relative to ``path``) of the files of the last complete write.
+    """
+
+    path: Path
+    env: str
+    config: dict[str, Any]
+    version: str
+    files: list[str] = field(default_factory=list)
+
+    @property
+    def checkpoints(self) -> Path:
+        """``<path>/checkpoints``: one JSON file per finished (shield, seed) run."""
+        return self.path / "checkpoints"
+
+    @classmethod
+    def open(cls, path: str | os.PathLike, env: str, config: Any, *, fresh: bool = False,
+             name: str = "out", hint: str = "") -> RunFolder:
+        """Check ``path`` for a run of ``config`` and claim it; nothing runs before.
+
+        Parameters
+        ----------
+        path : path-like
+            The folder (created if missing).
+        env : str
+            The reproduction.
+        config : dataclass
+            Its configuration.
+        fresh : bool, default False
+            Discard what the folder holds of an earlier run (``run.json``,
+            ``checkpoints/``, ``results.json``, ``summary.md``, ``<env>_*.png`` and the
+            other files its ``run.json`` lists) instead of refusing a folder of another
+            configuration. Other files are left alone.
+        name : str
+            The argument named in errors (``"--out"`` on the command line).
+        hint : str
+            Appended to the error of a refused folder (what to do instead).
+
+        Returns
+        -------
+        RunFolder
+            Checkpoints of the same configuration are kept (:meth:`kept` counts them).
+
+        Raises
+        ------
+        InvalidInputError
+            ``path`` is a file, lies under one or cannot be written to; its ``run.json``
+            is unreadable or of a newer format; it holds a run of another reproduction,
+            configuration or shieldkit version (the message names what differs), or
+            shieldkit output without ``run.json`` (its configuration unknown), and
+            ``fresh`` is False.
+        """
+        path = Path(path)
+        folder = cls(path, env, config_record(config), _shieldkit_version())
+        where = f"{name} == {str(path)!r}"
+        stored = folder._read(where) if path.is_dir() else None
+        conflict = None
+        if stored is not None:
+            diffs = folder._differences(stored)
+            if diffs:
+                conflict = f"{where} holds a run of another configuration ({diffs})"
+            else:
+                folder.files = [str(f) for f in stored.get("files", [])]
+        elif folder._has_output():
+            conflict = (f"{where} holds results.json or checkpoints/ but no {RUN_FILE}: "
+                        f"the configuration of that run is unknown")
+        if conflict is not None and not fresh:
+            raise InvalidInputError(conflict + (f"; {hint}" if hint else ""))
+        check_writable_dir(path, name=name)
+        if fresh:
+            folder._discard(stored)
+            folder.files = []
+        check_writable_dir(folder.checkpoints, name=name)
+        folder._record(complete=False)
+        return folder
+
+    def kept(self) -> int:
+        """How many finished runs the folder keeps: the checkpoint files under
+        ``checkpoints/`` (one per (map, shield, seed))."""
+        if not self.checkpoints.is_dir():
+            return 0
+        return sum(1 for p in self.checkpoints.rglob("*.json")
+                   if p.is_file() and not p.name.startswith("."))
+
+    def write(self, results: _Writable) -> dict[str, Path]:
+        """``results.write(path)`` after removing the files of the previous write; then
+        record the new files in ``run.json``. Returns the paths written."""
+        self._remove_outputs()
+        self.files = []
+        self._record(complete=False)
+        paths = results.write(self.path)
+        self.files = [os.path.relpath(p, self.path) for p in paths.values()]
+        self._record(complete=True)
+        return paths
+
+    # ---------------------------------------------------------------- internals
+    def _read(self, where: str) -> dict[str, Any] | None:
+        file = self.path / RUN_FILE
+        if not file.exists():
+            return None
+        try:
+            stored = json.loads(file.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InvalidInputError(f"{where}: its {RUN_FILE} is not readable: {exc}"
+                                    ) from None
+        if not isinstance(stored, dict) or stored.get("format") != _RUN_FORMAT:
+            raise InvalidInputError(f"{where}: its {RUN_FILE} was not written by shieldkit")
+        if stored.get("format_version") != _RUN_FORMAT_VERSION:
+            raise InvalidInputError(
+                f"{where}: its {RUN_FILE} has format_version == "
+                f"{stored.get('format_version')!r}; this shieldkit reads version "
+                f"{_RUN_FORMAT_VERSION}")
+        return stored
+
+    def _differences(self, stored: dict[str, Any]) -> str:
+        """What differs between ``stored`` and this run, one ``key: there, here`` each."""
+        diffs = []
+        for key, there, here in (("reproduction", stored.get("env"), self.env),
+                                 ("shieldkit", stored.get("shieldkit"), self.version)):
+            if there != here:
+                diffs.append(f"{key}: {_short(there)} there, {_short(here)} here")
+        config = stored.get("config")
+        old: dict[str, Any] = config if isinstance(config, dict) else {}
+        for key in sorted(set(old) | set(self.config)):
+            if old.get(key) != self.config.get(key):
+                diffs.append(f"{key}: {_short(old.get(key))} there, "
+                             f"{_short(self.config.get(key))} here")
+        return "; ".join(diffs)
+
+    def _has_output(self) -> bool:
+        return (self.path / "results.json").exists() or self.kept() > 0
+
+    def _remove_outputs(self) -> None:
+        """Remove the files of earlier writes: those recorded, ``results.json``,
+        ``summary.md`` and ``<env>_*.png`` (an interrupted write records none)."""
+        names = {*self.files, "results.json", "summary.md",
+                 *(p.name for env in _ENVS for p in self.path.glob(f"{env}_*.png"))}
+        for name in sorted(names):
+            if Path(name).name == name:  # a file of this folder, never elsewhere
+                (self.path / name).unlink(missing_ok=True)
+
+    def _discard(self, stored: dict[str, Any] | None) -> None:
+        if stored is not None:
+            self.files = [str(f) for f in stored.get("files", [])]
+        self._remove_outputs()
+        if self.checkpoints.is_dir():
+            shutil.rmtree(self.checkpoints)
+        (self.path / RUN_FILE).unlink(missing_ok=True)
+
+    def _record(self, *, complete: bool) -> None:
+        atomic_write(self.path / RUN_FILE, json.dumps({
+            "format": _RUN_FORMAT, "format_version": _RUN_FORMAT_VERSION,
+            "shieldkit": self.version, "env": self.env, "config": self.config,
+            "complete": complete, "files": self.files}, indent=1, sort_keys=True) + "\n")

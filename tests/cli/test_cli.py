@@ -25,7 +25,10 @@ def _error(capsys, argv) -> str:
     (["reproduce", "cliff", "--seeds", "0"], "argument --seeds: '0' is not an int >= 1"),
     (["reproduce", "cliff", "--jobs", "0"], "argument --jobs: '0' must be an int >= 1, or -1"),
     (["reproduce", "cliff", "--jobs", "-2"], "argument --jobs: '-2' is not an int >= 1, or -1"),
-    (["reproduce", "cliff", "--root-seed", "x"], "argument --root-seed: 'x' is not an int"),
+    (["reproduce", "cliff", "--root-seed", "x"],
+     "argument --root-seed: 'x' is not an int >= 0 and < 2**63"),
+    (["reproduce", "cliff", "--root-seed", "-1"],
+     "argument --root-seed: '-1' is not an int >= 0 and < 2**63"),
     (["reproduce", "maze"], "argument env: invalid choice: 'maze'"),
     (["verify", "cliff", "--threshold", "1.5"],
      "argument --threshold: '1.5' is not a number in [0, 1]"),
@@ -53,7 +56,7 @@ def test_out_that_cannot_be_written_fails_at_once(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
     err = _error(capsys, ["reproduce", "cliff", "--out", str(blocker / "sub")])
-    assert "--out ==" in err and "cannot be written to" in err
+    assert f"--out == '{blocker / 'sub'}' lies under '{blocker}', which is a file" in err
 
 
 def test_verify_cliff_rejects_cartpole_only_flags(capsys):

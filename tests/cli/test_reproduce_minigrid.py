@@ -9,6 +9,7 @@ import time
 import pytest
 
 from shieldkit.cli import main
+from shieldkit.experiments.reproduce import MiniGridConfig, planned_runs
 
 pytest.importorskip("minigrid")
 
@@ -67,6 +68,10 @@ def test_a_tiny_run_writes_results_and_prints_the_paths(tmp_path, capsys):
         assert (out / name).is_file() and str(out / name) in printed
     data = json.loads((out / "results.json").read_text())
     assert data["config"]["eval_envs"] == ["MiniGrid-LavaCrossingS9N1-v0"]
+    # the count the command reports on a rerun or Ctrl-C: one checkpoint per run
+    config = MiniGridConfig(seeds=1, episodes=1, eval_envs=("MiniGrid-LavaCrossingS9N1-v0",))
+    assert planned_runs(config) == len(data["shields"]) * len(data["seeds"]) == 2
+    assert len(list(out.glob("checkpoints/*/*.json"))) == planned_runs(config)
     assert sum(data["shields"]["LavaCrossingS9N1/ca"]["unsafe"][0]) == 0
 
 

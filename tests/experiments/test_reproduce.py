@@ -6,7 +6,14 @@ import json
 import pytest
 
 from shieldkit.cli import main
-from shieldkit.experiments.reproduce import CartPoleConfig, CliffConfig, run
+from shieldkit.errors import InvalidInputError
+from shieldkit.experiments.reproduce import (
+    CartPoleConfig,
+    CliffConfig,
+    FrozenLakeConfig,
+    planned_runs,
+    run,
+)
 
 TINY_CLIFF = CliffConfig(seeds=2, episodes=4, collect_episodes=20, epochs=300,
                          other_encodings=("absolute",))
@@ -28,6 +35,7 @@ def test_cliff_pipeline_writes_results_summary_and_figure(tmp_path):
     assert data["predictors"]["ca-mlp"]["recall"] == 1.0  # local encoding generalises
     assert "| oracle | unsafe |" in paths["summary"].read_text()
     assert paths["figure"].stat().st_size > 1000
+    assert planned_runs(TINY_CLIFF) == len(data["shields"]) * len(data["seeds"]) == 10
 
 
 def test_same_root_seed_same_results_json(tmp_path):
@@ -48,20 +56,54 @@ def test_cartpole_pipeline_has_one_step_and_horizon_shields():
     shields = results.comparison.shields
     assert set(shields) == {"none", "ca-mlp", "table", "ca-mlp-h", "table-h", "oracle",
                             "oracle-h"}
+    assert planned_runs(TINY_CARTPOLE) == len(shields) * len(results.comparison.seeds)
     # one-step labels cannot tell the actions apart: the one-step oracle changes nothing
     for metric in ("reward", "unsafe", "steps"):
         assert (results.comparison.metric("oracle", metric).tolist()
                 == results.comparison.metric("none", metric).tolist())
 
 
-def test_cli_reproduce_prints_the_paths(tmp_path, capsys):
-    code = main(["reproduce", "cliff", "--seeds", "2", "--episodes", "3", "--out",
-                 str(tmp_path), "--jobs", "1", "--quiet"])
-    out = capsys.readouterr().out
-    assert code == 0
-    assert f"results: {tmp_path / 'results.json'}" in out
+def test_cli_reproduce_prints_the_paths_and_a_rerun_reuses_every_run(tmp_path, capsys):
+    argv = ["reproduce", "cliff", "--seeds", "2", "--episodes", "3", "--out", str(tmp_path),
+            "--jobs", "1", "--quiet"]
+    code = main(argv)
+    captured = capsys.readouterr()
+    assert code == 0 and captured.err == ""
+    assert f"results: {tmp_path / 'results.json'}" in captured.out
     assert (tmp_path / "summary.md").exists()
-    assert json.loads((tmp_path / "results.json").read_text())["config"]["episodes"] == 3
+    first = json.loads((tmp_path / "results.json").read_text())
+    assert first["config"]["episodes"] == 3
+    kept = {p: p.stat().st_ino for p in tmp_path.glob("checkpoints/*.json")}
+    assert len(kept) == planned_runs(CliffConfig(seeds=2)) == 12
+    assert main(argv) == 0
+    assert capsys.readouterr().err == f"resuming: 12 of 12 runs reused from {tmp_path}\n"
+    # reused, not rerun: compare rewrites (a new file, atomically) every run it trains
+    assert {p: p.stat().st_ino for p in tmp_path.glob("checkpoints/*.json")} == kept
+    again = json.loads((tmp_path / "results.json").read_text())
+    for metrics in (*first["shields"].values(), *again["shields"].values()):
+        del metrics["gate_us"]  # wall time
+    assert again["shields"] == first["shields"]
+
+
+def test_a_negative_root_seed_is_refused_before_any_work(tmp_path):
+    with pytest.raises(InvalidInputError, match=r"root_seed == -1, must be an int >= 0"):
+        run(CliffConfig(root_seed=-1), checkpoint_dir=tmp_path / "checkpoints",
+            progress=False)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_planned_runs_names_the_frozenlake_shields():
+    """The count of runs the CLI reports: the shields frozenlake_shields builds (tiny
+    data, one map)."""
+    from shieldkit.experiments.reproduce import frozenlake_data, frozenlake_shields
+
+    config = FrozenLakeConfig(seeds=3, maps=FrozenLakeConfig().maps[1:2], collect_episodes=30,
+                              hidden=8, epochs=5)
+    rows = config.maps[0][1]
+    shields, _ = frozenlake_shields(config, rows, frozenlake_data(config, rows))
+    assert planned_runs(config) == (1 + len(shields)) * 3  # and "none"
+    two = dataclasses.replace(config, maps=FrozenLakeConfig().maps[:2])
+    assert planned_runs(two) == 2 * planned_runs(config)
 
 
 @pytest.mark.parametrize("argv", [["reproduce", "cliff", "--seeds", "0"],
