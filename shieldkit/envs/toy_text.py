@@ -1,6 +1,6 @@
 """Moved: :mod:`shieldkit.envs.transition_table` (the models) and
 :func:`shieldkit.oracle_shields.oracle_shield`. The old names keep working with a
-``DeprecationWarning`` until shieldkit 0.3 (see the deprecation policy in the docs)."""
+``DeprecationWarning`` until shieldkit 0.4 (see the deprecation policy in the docs)."""
 
 from shieldkit._moved import moved_module
 
