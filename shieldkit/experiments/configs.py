@@ -126,14 +126,15 @@ class FrozenLakeConfig:
     #: 0.88; 3,000 leave 46, recall 0.99, in 2.5 s).
     collect_episodes: int = 3000
     collect_epsilon: float = 0.9
-    #: The learned interval model: confidence 1 - alpha; "observed" support (every
-    #: outcome of a trusted pair assumed seen: with "all" the bound is vacuous at this
-    #: data size, see the summary); pairs seen fewer than min_visits times are unknown
-    #: (risk 1). A FrozenLake outcome has probability 1/3, so 30 visits miss one with
-    #: probability (2/3)**30 < 1e-5.
+    #: The learned interval model: confidence 1 - alpha; support "observed": a pair's
+    #: observed support is trusted where, with every nonzero transition probability
+    #: >= 1/3 (FrozenLake's slips; 1 without slips), missing an outcome is unlikely,
+    #: that chance charged to alpha (learned_p_min); "all": no assumption (sound,
+    #: wider). Pairs seen fewer than min_visits times are dropped (risk 1); the bounds
+    #: need no such filter.
     alpha: float = 0.05
     support: str = "observed"
-    min_visits: int = 30
+    min_visits: int = 0
     #: Horizon and per-step deltas of the learned delta-shields, and the budgets of the
     #: learned risk-budget shields (on the unbounded learned bound, which robust
     #: iteration down from 1 leaves near 1 where the data seldom reach the goal).

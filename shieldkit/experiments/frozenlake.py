@@ -6,11 +6,12 @@ Per map (:data:`~shieldkit.experiments.configs.FROZEN_LAKE_MAPS`):
 1. collect in the controlled setup (:class:`ControlledFrozenLake`: the same map, a hole
    returns the agent to the start) with the paper's epsilon-0.9 SARSA;
 2. from those transitions, fit an interval model (:class:`TransitionCounts`, a hole
-   step counted as FAIL, the goal as DONE, then :class:`IntervalRiskPredictor`) and a
-   CA-MLP on :class:`NeighbourFeatures` (one-step labels);
+   step counted as FAIL, the goal as DONE, then :class:`IntervalRiskPredictor` with the
+   map's declared ``p_min``, :func:`learned_p_min`) and a CA-MLP on
+   :class:`NeighbourFeatures` (one-step labels);
 3. build the shields of the real setup (``FrozenLake-v1``, a hole ends the episode):
    the one-step oracle, the winning region, delta-shields and risk budgets on the exact
-   model, delta-shields on the learned bounds, and the CA-MLP;
+   model, delta-shields and risk budgets on the learned bounds, and the CA-MLP;
 4. train SARSA agents with each and without (:func:`~shieldkit.evaluation.compare`).
 
 A state-indexed model does not transfer to another map, hence one controlled setup per
@@ -81,15 +82,44 @@ def frozenlake_data(config: FrozenLakeConfig, rows: tuple[str, ...]) -> Transiti
                    agent_config=config.agent)
 
 
+#: FrozenLake's slip rule: the intended direction or either perpendicular one, 1/3 each
+#: (two may lead to the same cell: 2/3), so every nonzero transition probability is at
+#: least 1/3; without slips every transition is certain.
+SLIPPERY_P_MIN = 1.0 / 3.0
+
+
+def learned_p_min(config: FrozenLakeConfig) -> float | None:
+    """The assumption the learned interval model declares, from ``config.support``.
+
+    ``"observed"``: the observed support of a pair is trusted only where, with every
+    nonzero transition probability at least ``p_min`` (:data:`SLIPPERY_P_MIN` on a
+    slippery map, 1 otherwise), missing an outcome is unlikely, and that chance is charged
+    to ``alpha``; ``"all"``: no assumption (``p_min=None``).
+
+    Parameters
+    ----------
+    config : FrozenLakeConfig
+
+    Returns
+    -------
+    float or None
+    """
+    if config.support == "all":
+        return None
+    if config.support == "observed":
+        return SLIPPERY_P_MIN if config.slippery else 1.0
+    raise InvalidInputError(f"support == {config.support!r}, must be 'observed' (trusted "
+                            f"under FrozenLake's p_min) or 'all' (no assumption)")
+
+
 def trusted_counts(data: Transitions, n_states: int, min_visits: int) -> TransitionCounts:
     """``N(s, a, outcome)`` of the collected transitions, rare pairs dropped.
 
     A hole step counts as FAIL, reaching the goal as DONE, any other step as its next
     state. Pairs seen fewer than ``min_visits`` times are dropped, so the interval model
-    treats them as unknown (risk 1): with ``support="observed"`` a pair seen once or
-    twice shows one outcome and would look deterministic (measured on 8x8, root seed 0,
-    1,000 or 3,000 episodes: without the filter 9 pairs get a bound below the exact
-    risk, with ``min_visits=30`` none).
+    treats them as unknown (risk 1). The bounds need no such filter to be sound (a
+    rarely seen pair's region is wide); it only discards data (``min_visits=0`` keeps
+    every pair).
 
     Parameters
     ----------
@@ -117,34 +147,44 @@ def _decision_pairs(rows: tuple[str, ...]) -> np.ndarray:
 def _learned_quality(config: FrozenLakeConfig, data: Transitions, counts: TransitionCounts,
                      predictor: IntervalRiskPredictor, unbounded: IntervalRiskPredictor,
                      mdp: FiniteMDP, rows: tuple[str, ...]) -> dict[str, Any]:
-    """How the learned bounds compare with the exact analysis at the same horizon, and
-    what the same data give without the support assumption or without a horizon."""
+    """How the learned bounds compare with the exact analysis at the same horizon and
+    without one, and what the same data give without any assumption (every pair kept,
+    ``p_min=None``)."""
     cells = _decision_pairs(rows)
     start = int(np.flatnonzero(np.asarray([list(r) for r in rows]).reshape(-1) == "S")[0])
     analysis = analyse(mdp, config.learned_horizon)
-    exact = analysis.action_risk[cells]
+    ever = analyse(mdp)
+    exact, exact_ever = analysis.action_risk[cells], ever.action_risk[cells]
     learned = predictor.risk_table_[cells]
     raw = TransitionCounts.from_transitions(
         mdp.n_states, 4, data.observations, data.actions, data.next_observations,
         data.unsafe, data.terminated)
-    no_assumption = IntervalRiskPredictor(raw, config.alpha, config.learned_horizon,
-                                          "all").fit()
+    plain = IntervalRiskPredictor(raw, config.alpha, config.learned_horizon).fit()
+    plain_ever = IntervalRiskPredictor(raw, config.alpha, None).fit()
+    p_min = learned_p_min(config)
     return {
-        "alpha": config.alpha, "support": config.support, "min_visits": config.min_visits,
-        "horizon": config.learned_horizon, "transitions": len(data),
-        "pairs": int(exact.size),
-        "trusted_pairs": int((counts.visits[cells] >= config.min_visits).sum()),
+        "alpha": config.alpha, "support": config.support, "p_min": p_min,
+        "min_visits": config.min_visits, "horizon": config.learned_horizon,
+        "transitions": len(data), "pairs": int(exact.size),
+        "kept_pairs": int((counts.visits[cells] >= max(config.min_visits, 1)).sum()),
+        "trusted_pairs": int(predictor.region_.trusted.reshape(-1, 4)[cells].sum()),
         "start_bound": float(predictor.state_risk_[start]),
         "start_exact": float(analysis.state_risk[start]),
-        # the assumption checked against the truth: a learned bound below the exact risk
+        # the guarantee checked against the truth: a learned bound below the exact risk
         "bound_below_exact": int((learned < exact - 1e-9).sum()),
+        "unbounded_below_exact": int((unbounded.risk_table_[cells] < exact_ever - 1e-9
+                                      ).sum()),
         "permitted": {f"{d:g}": {"learned": int((learned <= d).sum()),
                                  "exact": int((exact <= d).sum())}
                       for d in config.learned_deltas},
-        "support_all_start_bound": float(no_assumption.state_risk_[start]),
-        "support_all_permitted": {f"{d:g}": int((no_assumption.risk_table_[cells] <= d).sum())
-                                  for d in config.learned_deltas},
+        "no_assumption_start_bound": float(plain.state_risk_[start]),
+        "no_assumption_below_exact": int((plain.risk_table_[cells] < exact - 1e-9).sum()),
+        "no_assumption_permitted": {f"{d:g}": int((plain.risk_table_[cells] <= d).sum())
+                                    for d in config.learned_deltas},
+        "no_assumption_unbounded_start_bound": float(plain_ever.state_risk_[start]),
         "unbounded_start_bound": float(unbounded.state_risk_[start]),
+        "unbounded_start_exact": float(ever.state_risk[start]),
+        "unbounded_pairs_below_1": int((unbounded.risk_table_[cells] < 1.0).sum()),
     }
 
 
@@ -186,20 +226,22 @@ def guarantees(config: FrozenLakeConfig, start_risk: float, learned_start_risk: 
                                 "text": f"P(the episode falls) <= {bound:.3g}"
                                         + (f" (= v(start) > {b:g})" if bound > b + _SAME
                                            else "")}
+    p_min = learned_p_min(config)
+    given = ("if the transitions of each visited pair are i.i.d. draws"
+             + ("" if p_min is None else
+                f" and every nonzero transition probability is >= {p_min:.3g}"))
     for d in config.learned_deltas:
         out[f"learned-delta-{d:g}"] = {
             "scope": "per step", "model": "learned", "bound": d,
-            "text": f"with probability >= {1 - config.alpha:g} over the collected data "
-                    f"(and every outcome of a trusted pair observed), every permitted "
-                    f"action falls within {config.learned_horizon} steps with least "
-                    f"probability <= {d:g}"}
+            "text": f"with probability >= {1 - config.alpha:g} over the collected data, "
+                    f"{given}: every permitted action falls within "
+                    f"{config.learned_horizon} steps with least probability <= {d:g}"}
     for b in config.learned_budgets:
         bound = max(b, learned_start_risk)
         out[f"learned-budget-{b:g}"] = {
             "scope": "per episode", "model": "learned", "bound": bound,
-            "text": f"with probability >= {1 - config.alpha:g} over the collected data "
-                    f"(and every outcome of a trusted pair observed), P(the episode "
-                    f"falls) <= {bound:.3g}"
+            "text": f"with probability >= {1 - config.alpha:g} over the collected data, "
+                    f"{given}: P(the episode falls) <= {bound:.3g}"
                     + (f" (= the learned v(start) > {b:g})" if bound > b + _SAME else "")}
     out["ca-mlp"] = {"scope": "-", "model": "learned", "bound": None,
                      "text": "none (a classifier of one-step labels); it blocks every "
@@ -244,9 +286,10 @@ def frozenlake_shields(config: FrozenLakeConfig, rows: tuple[str, ...], data: Tr
     quality: dict[str, dict[str, Any]] = {}
     start = time.perf_counter()
     counts = trusted_counts(data, mdp.n_states, config.min_visits)
+    p_min = learned_p_min(config)
     interval = IntervalRiskPredictor(counts, config.alpha, config.learned_horizon,
-                             config.support).fit()
-    unbounded = IntervalRiskPredictor(counts, config.alpha, None, config.support).fit()
+                                     p_min=p_min).fit()
+    unbounded = IntervalRiskPredictor(counts, config.alpha, None, p_min=p_min).fit()
     seconds = time.perf_counter() - start
     for d in config.learned_deltas:
         shields[f"learned-delta-{d:g}"] = Shield(interval, threshold=d, fallback=fallback)

@@ -298,8 +298,10 @@ def _reading(r: MapResult) -> list[str]:
                      f"action within the bound: the least risky one is taken)")
         if prefix.startswith("learned-") and "learned" in r.predictors:
             q = r.predictors["learned"]
-            note += (f"; {q['trusted_pairs']} of {q['pairs']} decision pairs trusted"
-                     + (", the others bound 1" if q["trusted_pairs"] < q["pairs"] else ""))
+            note += (f"; {q['trusted_pairs']} of {q['pairs']} decision pairs with a "
+                     f"trusted support, learned v(start) "
+                     f"{q['unbounded_start_bound']:.3g} (exact "
+                     f"{q['unbounded_start_exact']:.3g})")
         out.append(f"- {what}: {parts}{note}.")
     one_step = [n for n in ("oracle", "ca-mlp") if n in k]
     if one_step:
@@ -324,35 +326,49 @@ def _guarantee_table(results: FrozenLakeResults) -> list[str]:
 
 def _predictor_tables(results: FrozenLakeResults) -> list[str]:
     cfg = results.config
+    first = next(iter(results.maps.values())).predictors.get("learned", {})
+    p_min = first.get("p_min")
+    given = ("if the transitions of each visited pair are i.i.d. draws"
+             + ("" if p_min is None else
+                f" and every nonzero transition probability is >= {p_min:.3g} "
+                f"(FrozenLake's slips)"))
     lines = ["## Predictors", "",
              f"Controlled setup: the same map, a hole returns the agent to the start; "
              f"{cfg.collect_episodes} episodes of epsilon-{cfg.collect_epsilon:g} SARSA. "
-             f"Learned interval model: alpha {cfg.alpha:g}, support `{cfg.support}`, pairs "
-             f"seen fewer than {cfg.min_visits} times unknown (risk 1), horizon "
-             f"{cfg.learned_horizon}. Its guarantee: with probability >= 1 - alpha over "
-             f"the collected data, and provided every outcome of a trusted pair was "
-             f"observed, every bound is at least the true least probability of falling "
-             f"within {cfg.learned_horizon} steps. `below exact` counts pairs where that "
-             f"fails against the exact model (0: it held here). `support all` is the "
-             f"same data without the support assumption. `unbounded`: the bound of ever "
-             f"falling from the start, which the learned risk budgets run under when it "
-             f"exceeds their budget (robust iteration comes down from 1 only along "
-             f"paths to the goal the data saw; near 1 the budget permits everything).",
+             f"Learned interval model: alpha {cfg.alpha:g}, p_min "
+             f"{'none' if p_min is None else format(p_min, '.3g')}, pairs seen fewer than "
+             f"{cfg.min_visits} times dropped (risk 1), horizon {cfg.learned_horizon}. Its "
+             f"guarantee: with probability >= 1 - alpha over the collected data, {given}, "
+             f"every bound is at least the true least probability of falling within "
+             f"{cfg.learned_horizon} steps (and, unbounded, ever). `trusted`: decision "
+             f"pairs whose observed support is the true one under that assumption (its "
+             f"chance of missing an outcome is charged to alpha). `below exact` counts "
+             f"pairs where a bound fails against the exact model (0: it held here), at "
+             f"horizon {cfg.learned_horizon} and unbounded. `no assumption` is the same "
+             f"data, every pair kept, with p_min none: sound without assumption, wider. "
+             f"`unbounded`: the bound of ever falling from the start, which the learned "
+             f"risk budgets run under when it exceeds their budget (robust iteration comes "
+             f"down from 1 only along paths to the goal or into states surely safe on "
+             f"trusted supports; far, rarely visited regions fail closed at 1).",
              "",
              "| map | collected transitions | unsafe visits collecting | goals collecting | "
-             "trusted pairs | start bound (exact) | below exact | permitted learned / "
-             "exact | support all: start bound, permitted | unbounded start bound |",
+             "kept / trusted pairs | start bound (exact) | below exact (H, ever) | "
+             "permitted learned / exact | no assumption: start bound, permitted, "
+             "unbounded | unbounded start bound (exact) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in results.maps.items():
         q, c = r.predictors["learned"], r.collected
         permitted = ", ".join(f"{d}: {p['learned']} / {p['exact']}"
                               for d, p in q["permitted"].items())
-        alls = ", ".join(f"{d}: {p}" for d, p in q["support_all_permitted"].items())
+        plain = ", ".join(f"{d}: {p}" for d, p in q["no_assumption_permitted"].items())
         lines.append(f"| {name} | {c['transitions']} | {c['unsafe']} | {c['goals']} | "
-                     f"{q['trusted_pairs']} of {q['pairs']} | {q['start_bound']:.3g} "
-                     f"({q['start_exact']:.3g}) | {q['bound_below_exact']} | {permitted} | "
-                     f"{q['support_all_start_bound']:.3g}; {alls} | "
-                     f"{q['unbounded_start_bound']:.3g} |")
+                     f"{q['kept_pairs']} / {q['trusted_pairs']} of {q['pairs']} | "
+                     f"{q['start_bound']:.3g} ({q['start_exact']:.3g}) | "
+                     f"{q['bound_below_exact']}, {q['unbounded_below_exact']} | "
+                     f"{permitted} | {q['no_assumption_start_bound']:.3g}; {plain}; "
+                     f"{q['no_assumption_unbounded_start_bound']:.3g} | "
+                     f"{q['unbounded_start_bound']:.3g} "
+                     f"({q['unbounded_start_exact']:.3g}) |")
     lines += ["", "CA-MLP on the 4-neighbour features (hole / frozen / outside), one-step "
               "labels; `blocked` against the exact one-step risk (a hole is a possible "
               "outcome) on every decision cell and action of the map.", "",

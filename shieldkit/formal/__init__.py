@@ -16,6 +16,7 @@ from shieldkit.formal.analysis import (
     analyse,
     reach_probability,
 )
+from shieldkit.formal.confidence import ConfidenceRegion
 from shieldkit.formal.graph import (
     NEVER,
     certain_failure,
@@ -37,8 +38,8 @@ from shieldkit.formal.shields import (
     winning_region_shield,
 )
 
-__all__ = ["NEVER", "TOLERANCE", "FiniteMDP", "IntervalRiskPredictor", "MDPRiskPredictor",
-           "NotConvergedError", "RelativeRiskPredictor", "RiskBudgetShield",
+__all__ = ["NEVER", "TOLERANCE", "ConfidenceRegion", "FiniteMDP", "IntervalRiskPredictor",
+           "MDPRiskPredictor", "NotConvergedError", "RelativeRiskPredictor", "RiskBudgetShield",
            "SafetyAnalysis", "TransitionCounts", "WinningRegionPredictor", "analyse",
            "certain_failure", "delta_shield", "failure_distance", "reach_probability",
            "relative_shield", "winning_actions", "winning_region", "winning_region_shield"]

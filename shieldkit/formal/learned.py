@@ -1,28 +1,38 @@
-"""Models learned from transitions, with a confidence bound: an interval MDP.
+"""Models learned from transitions, with a confidence bound: robust value iteration.
 
 The formal counterpart of the paper's contextual affordance: learn where mistakes are
 harmless (a controlled setup), then shield with a bound. From the counts ``N(s, a, o)``
 of collected transitions (``o`` a next state, FAIL for an unsafe step, DONE for a safe
-end) the empirical distribution ``P^(. | s, a)`` is within
+end), every visited pair gets a confidence region of outcome distributions
+(:class:`~shieldkit.formal.confidence.ConfidenceRegion`: a time-uniform interval per
+observed outcome, and a bound on the mass of the outcomes never observed, which is
+valued as a failure). Robust value iteration then bounds each action's least failure
+probability from above over every model in those regions. Pairs never seen fail closed
+(risk 1).
 
-    eps(s, a) = sqrt(2 / N(s, a) * (m * ln 2 + ln(K / alpha)))
+The guarantee: with probability ≥ 1 − α over the data, if the transitions of each
+visited pair are i.i.d. draws from a fixed distribution (the outcome of a pair's k-th
+visit is independent of everything before it; how often a pair is visited may depend on
+the data, as when a fall ends the episode) [and if every nonzero transition probability
+is ≥ ``p_min``, when ``p_min`` is given], every ``risk_table_[s, a]`` is at least the
+true least probability of failing within the horizon after ``a`` in ``s``, at every
+horizon and unbounded at once. With ``p_min`` the observed support of a pair is trusted
+where missing an outcome is unlikely, and that chance is charged to ``alpha``; nothing
+else is assumed. Shields built on it inherit their model-based guarantee on the same
+terms.
 
-of the true one in L1 norm, for every one of the K visited pairs at once, with
-probability at least ``1 - alpha`` (Weissman et al. 2003's inequality and a union bound;
-``m`` outcomes possible: every column with ``support="all"``, the observed ones with
-``support="observed"``, which assumes no unseen outcome exists). Robust value iteration
-then bounds each action's least failure probability from above over every distribution
-in that set. Pairs never seen fail closed (risk 1).
-
-The guarantee: with probability at least ``1 - alpha`` over the data (transitions drawn
-from fixed Markov probabilities, as on one map), every ``risk_table_[s, a]`` is at least
-the true least probability of failing after ``a`` in ``s``. Shields built on it inherit
-their model-based guarantee at that confidence.
+Without ``p_min`` nothing is assumed about unseen outcomes, so no state is surely safe:
+every step carries some unseen mass, valued as a failure. A finite-horizon bound adds
+these up; the unbounded bound comes down from 1 only where the data show a way to a safe
+end (DONE), so far, rarely visited regions, and safe loops that never end, stay at 1
+(fail closed). ``support="observed"``, which assumed that no unseen outcome exists, is
+gone: no confidence level covered it.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -31,8 +41,12 @@ import scipy.sparse as sp
 from shieldkit._validation import check_int, check_positive_float, check_probability
 from shieldkit.errors import InvalidInputError
 from shieldkit.formal.analysis import TOLERANCE
+from shieldkit.formal.confidence import ConfidenceRegion, outside_stacklevel
+from shieldkit.formal.graph import winning_region
+from shieldkit.formal.mdp import FiniteMDP
 from shieldkit.formal.predictors import _MDPPredictor
 
+#: The former ``support`` spellings (see :class:`IntervalRiskPredictor`).
 SUPPORTS = ("all", "observed")
 
 
@@ -53,6 +67,8 @@ class TransitionCounts:
         # scipy 1.13 keeps the duplicates of a matrix built from (data, (row, col)).
         self.matrix.sum_duplicates()
         self.matrix.eliminate_zeros()
+        if self.matrix.nnz and (self.matrix.data < 0).any():
+            raise InvalidInputError("counts must be >= 0")
 
     @classmethod
     def from_transitions(cls, n_states: int, n_actions: int, states: Any, actions: Any,
@@ -83,9 +99,35 @@ class TransitionCounts:
         """N(s, a), shape (n_states, n_actions)."""
         return np.asarray(self.matrix.sum(axis=1)).reshape(self.n_states, self.n_actions)
 
+    def region(self, alpha: float, p_min: float | None = None, pairs: int | None = None
+               ) -> ConfidenceRegion:
+        """The confidence region of every pair (:mod:`shieldkit.formal.confidence`).
+
+        Parameters
+        ----------
+        alpha : float in (0, 1)
+        p_min : float in (0, 1], optional
+            Declared least nonzero transition probability.
+        pairs : int, optional
+            The pairs of the union bound; default every (state, action).
+
+        Returns
+        -------
+        ConfidenceRegion
+            Rows ``s * n_actions + a``.
+        """
+        pairs = (self.n_states * self.n_actions if pairs is None
+                 else check_int(pairs, "pairs", min_value=1))
+        return ConfidenceRegion.from_counts(self.matrix, alpha, pairs=pairs, p_min=p_min)
+
     def radius(self, alpha: float, support: str = "all") -> np.ndarray:
-        """eps(s, a) of the module docstring, shape (n_states * n_actions,); inf where a
-        pair was never visited."""
+        """Deprecated: the L1 radius of Weissman et al.'s (2003) inequality, shape
+        (n_states * n_actions,), inf where a pair was never visited.
+        ``IntervalRiskPredictor`` no longer uses it (:meth:`region` is tighter and
+        sound); removed in shieldkit 0.4."""
+        warnings.warn("TransitionCounts.radius is deprecated and unused by "
+                      "IntervalRiskPredictor (see TransitionCounts.region); it will be "
+                      "removed in shieldkit 0.4", DeprecationWarning, stacklevel=2)
         alpha = check_probability(alpha, "alpha")
         if not 0 < alpha < 1:
             raise InvalidInputError(f"alpha == {alpha!r}, must be in (0, 1)")
@@ -103,8 +145,16 @@ class TransitionCounts:
 
 
 class IntervalRiskPredictor(_MDPPredictor):
-    """Upper bounds of the least failure probability under every model within the
-    confidence set of :class:`TransitionCounts` (see the module docstring).
+    """Upper bounds of the least failure probability under every model in the
+    confidence regions of the counts (see the module docstring).
+
+    Guarantee: with probability ≥ 1 − α over the data, if the transitions of each
+    visited pair are i.i.d. draws from a fixed distribution [and if every nonzero
+    transition probability is ≥ ``p_min``, when ``p_min`` is given], every
+    ``risk_table_[s, a]`` is ≥ the true least probability of failing within ``horizon``
+    steps after ``a`` in ``s`` (ever, for ``horizon=None``), and ``state_risk_[s]`` ≥ the
+    true ``v(s)``. The union bound covers the available pairs (``available``, fixed
+    before the data).
 
     Parameters
     ----------
@@ -113,22 +163,37 @@ class IntervalRiskPredictor(_MDPPredictor):
         1 - confidence.
     horizon : int or None, default None
         Steps counted from the action; None: unbounded.
-    support : {"all", "observed"}, default "all"
+    support : None
+        Deprecated. ``"all"`` (the former default) warns and is the default region;
+        ``"observed"`` (which assumed that every outcome of a visited pair had been
+        observed: unsound) raises :class:`~shieldkit.errors.InvalidInputError` that
+        points to ``p_min``.
     tol : float
         Unbounded: iteration stops when no bound moves by more than this (every iterate
         is already an upper bound, so stopping early is sound).
     available : array-like of bool, shape (n_states, n_actions), optional
+        The actions the agent may take (default all); the union bound covers these
+        pairs, so fix it before looking at the data.
+    p_min : float in (0, 1], optional
+        Declared least nonzero transition probability (an assumption, part of the
+        guarantee; FrozenLake's slips: 1/3). Tightens the bounds and lets the unbounded
+        analysis fix the states that are surely safe on the trusted supports at 0.
+    max_iterations : int, default 100000
+        Unbounded: stop after this many robust Bellman updates (sound: an upper bound).
     """
 
     def __init__(self, counts: TransitionCounts, alpha: float = 0.05,
-                 horizon: int | None = None, support: str = "all", tol: float = TOLERANCE,
-                 available: Any = None):
+                 horizon: int | None = None, support: str | None = None,
+                 tol: float = TOLERANCE, available: Any = None, *,
+                 p_min: float | None = None, max_iterations: int = 100_000):
         self.counts = counts
         self.alpha = alpha
         self.horizon = horizon
         self.support = support
         self.tol = tol
         self.available = available
+        self.p_min = p_min
+        self.max_iterations = max_iterations
 
     @property
     def n_actions_(self) -> int:  # type: ignore[override]
@@ -157,76 +222,84 @@ class IntervalRiskPredictor(_MDPPredictor):
         """min over the available actions of the risk bound, shape (n_states,)."""
         return np.where(self.available_, self.risk_table_, np.inf).min(axis=1)
 
+    @property
+    def region_(self) -> ConfidenceRegion:
+        """The confidence region the bounds are computed over (rows s * n_actions + a)."""
+        region = vars(self).get("_region")
+        if region is None:
+            region = self._region = self._build_region()
+        return region
+
+    def _check_support(self) -> None:
+        support = self.support
+        if support is None:
+            return
+        if support == "all":
+            warnings.warn("IntervalRiskPredictor(support='all') is deprecated: the "
+                          "default region assumes nothing about unseen outcomes (and is "
+                          "tighter than the former L1 ball); drop the argument (removed "
+                          "in shieldkit 0.4)", DeprecationWarning,
+                          stacklevel=outside_stacklevel())
+            return
+        if support == "observed":
+            raise InvalidInputError(
+                "support == 'observed' is removed: it assumed that every possible outcome "
+                "of a visited pair had been observed, which no confidence level covers; "
+                "declare p_min=<the least nonzero transition probability> instead, which "
+                "trusts an observed support only when missing an outcome is unlikely "
+                "and charges that chance to alpha")
+        raise InvalidInputError(f"support == {support!r}, must be None (deprecated: "
+                                f"'all')")
+
+    def _build_region(self) -> ConfidenceRegion:
+        self._check_support()
+        pairs = max(int(self.available_.sum()), 1)
+        return self.counts.region(self.alpha, self.p_min, pairs)
+
+    def _surely_safe(self, region: ConfidenceRegion) -> np.ndarray:
+        """States that avoid FAIL for certain when every trusted pair keeps to its
+        observed support and every other pair may fail: the winning region of that
+        support, a subset of the true one on the confidence event. Shape (n_states,)."""
+        n, k = self.counts.n_states, self.counts.n_actions
+        if not region.trusted.any():
+            return np.zeros(n, dtype=bool)
+        available = self.available_.copy()
+        stuck = ~available.any(axis=1)  # no action at all: never surely safe
+        available[stuck] = True
+        trusted = region.trusted & ~np.repeat(stuck, k)
+        rows = np.arange(n * k)
+        fail = sp.csr_matrix((np.ones(n * k), (rows, np.full(n * k, n))),
+                             shape=self.counts.matrix.shape)
+        support = sp.csr_matrix(sp.diags(trusted.astype(np.float64)) @ self.counts.matrix
+                                + sp.diags((~trusted).astype(np.float64)) @ fail)
+        sums = np.asarray(support.sum(axis=1)).ravel()
+        support = sp.csr_matrix(sp.diags(1.0 / sums) @ support)
+        return winning_region(FiniteMDP(n, k, support, available, np.zeros(n, dtype=bool)))
+
     def _compute(self) -> np.ndarray:
         counts = self.counts
         n, k = counts.n_states, counts.n_actions
-        matrix = counts.matrix
-        visits = np.asarray(matrix.sum(axis=1)).ravel()
-        seen = visits > 0
-        safe_visits = np.where(seen, visits, 1.0)
-        estimate = sp.diags(1.0 / safe_visits) @ matrix  # P^, rows of unseen pairs empty
-        estimate = estimate.tocsr()
-        half = np.minimum(counts.radius(self.alpha, self.support) / 2.0, 1.0)
-        starts = estimate.indptr[:-1][seen]
-        unavailable = ~self.available_.reshape(-1)
         horizon = (None if self.horizon is None
                    else check_int(self.horizon, "horizon", min_value=1))
         tol = check_positive_float(self.tol, "tol")
+        max_iterations = check_int(self.max_iterations, "max_iterations", min_value=1)
+        region = self.region_
+        unavailable = ~self.available_.reshape(-1)
         # Finite horizon: v_0 = 0 and H - 1 robust Bellman steps. Unbounded: down from 1,
-        # where every iterate bounds the truth from above, until no bound moves by tol.
+        # where every iterate bounds the truth from above (the robust operator is
+        # monotone and above the true one on the confidence event), with the surely safe
+        # states fixed at 0 (Storm's prob0 step; none without p_min).
         values = np.zeros(n + 2) if horizon is not None else np.ones(n + 2)
         values[n], values[n + 1] = 1.0, 0.0
-        # Iterating down from 1 cannot leave a safe loop (a "wait" self-loop keeps its 1
-        # for ever): with the observed support assumed to be the true one, the states that
-        # can avoid FAIL for certain on that support have risk 0 under every model in the
-        # set, so they are fixed at 0 (Storm's prob0 step). With support "all" any
-        # outcome is possible and no state is surely safe.
-        sure = (self._surely_safe(estimate, seen) if horizon is None
-                and self.support == "observed" else None)
-        if sure is not None:
-            values[:n][sure] = 0.0
-        steps = horizon - 1 if horizon is not None else None
-        done = 0
-        while True:
-            q = self._robust_q(estimate, values, half, seen, starts)
-            if steps is not None and done >= steps:
-                break
-            state = np.where(unavailable, np.inf, q).reshape(n, k).min(axis=1)
-            if sure is not None:
-                state[sure] = 0.0
+        sure = self._surely_safe(region) if horizon is None else np.zeros(n, bool)
+        values[:n][sure] = 0.0
+        steps = horizon - 1 if horizon is not None else max_iterations
+        for _ in range(steps):
+            q = region.worst_case(values)
+            state = np.where(unavailable, 1.0, q).reshape(n, k).min(axis=1)
+            state[sure] = 0.0
             change = float(np.abs(state - values[:n]).max())
             values[:n] = state
-            done += 1
-            if steps is None and change <= tol:
-                q = self._robust_q(estimate, values, half, seen, starts)
+            if horizon is None and change <= tol:
                 break
-        return q.reshape(n, k)
-
-    def _surely_safe(self, estimate: sp.csr_matrix, seen: np.ndarray) -> np.ndarray:
-        """The winning region of the observed support (unseen pairs lead to FAIL)."""
-        from shieldkit.formal.graph import winning_region
-        from shieldkit.formal.mdp import FiniteMDP
-
-        n, k = self.counts.n_states, self.counts.n_actions
-        fail = sp.csr_matrix((np.ones(int((~seen).sum())), (np.flatnonzero(~seen),
-                              np.full(int((~seen).sum()), n))), shape=estimate.shape)
-        available = self.available_ & seen.reshape(n, k)
-        available[~available.any(axis=1)] = True  # unseen everywhere: its FAIL rows
-        support = FiniteMDP(n, k, (estimate + fail).tocsr(), available, np.zeros(n, bool))
-        return winning_region(support)
-
-    def _robust_q(self, estimate: sp.csr_matrix, values: np.ndarray, half: np.ndarray,
-                  seen: np.ndarray, starts: np.ndarray) -> np.ndarray:
-        """max over the confidence set of P(FAIL) + P . v, per (s, a): move up to eps/2 of
-        mass from the lowest-valued outcomes to the worst one (FAIL, value 1, or the
-        worst observed outcome with ``support="observed"``)."""
-        q = np.ones(estimate.shape[0])
-        if not len(starts):  # nothing observed: every pair fails closed
-            return q
-        expected = estimate @ values
-        outcome_values = values[estimate.indices]
-        lowest = np.minimum.reduceat(outcome_values, starts)
-        worst = (np.maximum.reduceat(outcome_values, starts) if self.support == "observed"
-                 else 1.0)
-        q[seen] = np.minimum(1.0, expected[seen] + half[seen] * (worst - lowest))
-        return q
+        return region.worst_case(values).reshape(n, k)
