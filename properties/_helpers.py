@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from shieldkit.envs.cartpole import SAMPLE_BOUNDS
 from shieldkit.envs.cliff_walking import CliffGrid
@@ -33,7 +35,7 @@ class ScriptedRisk(EffectPredictor):
         self._all_actions = np.arange(self.n_actions_)
         self.known_unsafe_ = None
 
-    def _fit(self, states, actions, unsafe):
+    def _fit(self, states: np.ndarray, actions: np.ndarray, unsafe: np.ndarray) -> None:
         pass
 
     def _rows(self, states: np.ndarray) -> np.ndarray:
@@ -42,10 +44,10 @@ class ScriptedRisk(EffectPredictor):
             raise RuntimeError("scripted predictor failure")
         return rows
 
-    def _predict_proba(self, states, actions):
+    def _predict_proba(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         return self._rows(states)[np.arange(len(states)), actions]
 
-    def _risk(self, state):
+    def _risk(self, state: np.ndarray) -> np.ndarray:
         return self._rows(state[None, :])[0].copy()
 
 
@@ -95,8 +97,7 @@ def cartpole_states(draw: Any, *, near_boundary: bool | None = None) -> np.ndarr
 def risk_vectors(n_actions: int) -> st.SearchStrategy[np.ndarray]:
     """Risk rows with valid probabilities, and the edge cases 0, 1 and the threshold's
     neighbours are reached by shrinking; no NaN (see the fail-closed suite for those)."""
-    return st.lists(st.floats(0.0, 1.0), min_size=n_actions, max_size=n_actions).map(
-        lambda values: np.array(values, dtype=np.float64))
+    return arrays(np.float64, n_actions, elements=st.floats(0.0, 1.0), fill=st.nothing())
 
 
 # --------------------------------------------------------------------------- shared by the
@@ -105,7 +106,7 @@ def risk_vectors(n_actions: int) -> st.SearchStrategy[np.ndarray]:
 FAILS = (AssertionError, BaseExceptionGroup)
 
 
-def no_shrink_settings():
+def no_shrink_settings() -> Any:
     """Settings for a planted-defect run: finding the defect is the point, not shrinking
     it (a stateful counterexample can take seconds to shrink). A function, so that it
     reads the profile loaded by ``conftest.py``."""
@@ -128,3 +129,26 @@ def nth_permitted(mask: Any, index: int) -> int:
     the actions a mask offers. ``mask`` must have a True entry."""
     choices = np.flatnonzero(np.asarray(mask, dtype=bool))
     return int(choices[index % len(choices)])
+
+
+def plant(monkeypatch: Any, original: Any, defect: Any) -> int:
+    """Plant ``defect`` wherever shieldkit refers to ``original`` (a function or a class):
+    every attribute of a loaded ``shieldkit`` module that *is* ``original`` (its own
+    module's name and every ``from ... import`` of it) is replaced through
+    ``monkeypatch.setattr`` (undone after the test). A refactoring that moves the name
+    keeps the defect planted, as long as the code still goes through that object.
+
+    Returns how many references were replaced; raises if there was none (a planted
+    defect that reaches nothing would make its test vacuous).
+    """
+    replaced = 0
+    for name, module in list(sys.modules.items()):
+        if module is None or not (name == "shieldkit" or name.startswith("shieldkit.")):
+            continue
+        for attribute, value in list(vars(module).items()):
+            if value is original:
+                monkeypatch.setattr(module, attribute, defect)
+                replaced += 1
+    if not replaced:
+        raise LookupError(f"no loaded shieldkit module refers to {original!r}")
+    return replaced

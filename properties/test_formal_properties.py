@@ -33,8 +33,6 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import dataclass
-from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -52,6 +50,7 @@ from hypothesis.stateful import (
 )
 
 from properties._helpers import FAILS, no_shrink_settings, record
+from properties._mdps import Spec, exact_risk, keeps, region_of, specs
 from shieldkit import Shield
 from shieldkit.formal import (
     FiniteMDP,
@@ -60,115 +59,6 @@ from shieldkit.formal import (
     delta_shield,
     winning_region_shield,
 )
-from tests.formal.test_simulation import ForgetsTheCharge  # one copy of the defect
-
-
-# --------------------------------------------------------------------------- MDPs
-@dataclass(frozen=True)
-class Spec:
-    """A drawn MDP as plain tuples: ``rows[s * k + a]`` = ((column, weight), ...), the
-    columns being states, ``n`` (FAIL) or ``n + 1`` (DONE)."""
-
-    n: int
-    k: int
-    rows: tuple[tuple[tuple[int, int], ...], ...]
-    unsafe: tuple[bool, ...]
-    available: tuple[tuple[bool, ...], ...]
-
-    def outcomes(self, s: int, a: int) -> list[tuple[int, Fraction]]:
-        """(column, exact probability of the float the library is given), with entries
-        into an unsafe state routed to FAIL, as the builders do."""
-        row = self.rows[s * self.k + a]
-        total = sum(w for _, w in row)
-        out: dict[int, Fraction] = {}
-        for col, weight in row:
-            col = self.n if col < self.n and self.unsafe[col] else col
-            out[col] = out.get(col, Fraction(0)) + Fraction(weight / total)
-        return sorted(out.items())
-
-    def usable(self, s: int, a: int) -> bool:
-        return self.available[s][a] and bool(self.rows[s * self.k + a])
-
-    def mdp(self) -> FiniteMDP:
-        rows, cols, probs = [], [], []
-        for r, row in enumerate(self.rows):
-            total = sum(w for _, w in row)
-            for col, weight in row:
-                rows.append(r)
-                cols.append(col)
-                probs.append(weight / total)
-        return FiniteMDP.from_outcomes(self.n, self.k, rows, cols, probs,
-                                       unsafe_states=list(self.unsafe),
-                                       available=[list(a) for a in self.available])
-
-
-@st.composite
-def specs(draw: Any, *, deterministic: bool = False, min_states: int = 1,
-          waiting: bool = False) -> Spec:
-    """``waiting``: half of the MDPs get a safe "wait" (action 0 stays) in every state,
-    FrozenLake's shape: a safe region to spend a risk budget from."""
-    n = draw(st.integers(min_states, 5))
-    k = draw(st.integers(2 if waiting else 1, 3))
-    wait = waiting and draw(st.booleans())
-    rows = []
-    for r in range(n * k):
-        if wait and r % k == 0:
-            rows.append(((r // k, 1),))
-        elif r % k and draw(st.integers(0, 4)) == 0:
-            rows.append(())  # an action without outcomes
-        elif deterministic:
-            rows.append(((draw(st.integers(0, n + 1)), 1),))
-        else:
-            cols = draw(st.lists(st.integers(0, n + 1), min_size=1, max_size=3, unique=True))
-            weights = draw(st.lists(st.integers(1, 4), min_size=len(cols),
-                                    max_size=len(cols)))
-            rows.append(tuple(zip(cols, weights, strict=True)))
-    unsafe = tuple(draw(st.integers(0, 3)) == 0 for _ in range(n))
-    available = tuple(tuple(a == 0 or draw(st.integers(0, 5)) > 0 for a in range(k))
-                      for _ in range(n))
-    return Spec(n, k, tuple(rows), unsafe, available)
-
-
-def exact_risk(spec: Spec, horizon: int) -> list[list[Fraction]]:
-    """q_H(s, a) in rational arithmetic: ``q_h = P(FAIL) + sum P(s') v_{h-1}(s')``,
-    ``v_h = min`` over the usable actions, ``v_0 = 0``; 1 in an unsafe state and for an
-    action without outcomes."""
-    n, k = spec.n, spec.k
-    v = [Fraction(0)] * n
-    q: list[list[Fraction]] = []
-    for _ in range(horizon):
-        q = []
-        for s in range(n):
-            row = []
-            for a in range(k):
-                if spec.unsafe[s] or not spec.rows[s * k + a]:
-                    row.append(Fraction(1))
-                    continue
-                row.append(sum((p if col == n else Fraction(0) if col == n + 1 else p * v[col]
-                                for col, p in spec.outcomes(s, a)), Fraction(0)))
-            q.append(row)
-        v = [min(q[s][a] for a in range(k) if spec.usable(s, a)) for s in range(n)]
-    return q
-
-
-def region_of(spec: Spec) -> list[bool]:
-    """The winning region by its definition: the greatest set of safe states in which
-    every state has a usable action whose every outcome is DONE or in the set."""
-    inside = [not u for u in spec.unsafe]
-    changed = True
-    while changed:
-        changed = False
-        for s in range(spec.n):
-            if inside[s] and not any(keeps(spec, inside, s, a) for a in range(spec.k)):
-                inside[s] = False
-                changed = True
-    return inside
-
-
-def keeps(spec: Spec, inside: list[bool], s: int, a: int) -> bool:
-    return spec.usable(s, a) and all(col == spec.n + 1 or (col < spec.n and inside[col])
-                                     for col, _ in spec.outcomes(s, a))
-
 
 # --------------------------------------------------------------------------- (a) delta
 TOL = 1e-12
@@ -314,6 +204,18 @@ TestWinningRegionWalk.settings = hypothesis_settings()  # the profile, health ch
 SLACK = 1e-12
 
 
+def budget_in(shield: RiskBudgetShield, s: int) -> float:
+    """The budget the shield's next ``decide`` in ``s`` would use, charging nothing:
+    its pure query ``budget_at``; on a shield without one (shieldkit 0.2.0, whose
+    queries charged the pending step), the budget after a query on a copy."""
+    at = getattr(shield, "budget_at", None)
+    if callable(at):
+        return float(at(s))
+    other = copy.copy(shield)
+    other.action_mask(s)
+    return float(other.budget)
+
+
 def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
                    ) -> type[RuleBasedStateMachine]:
     """Walks random stochastic MDPs through ``shield_cls(mdp, delta)`` (see (c))."""
@@ -356,9 +258,7 @@ def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
 
         def _next_budget(self, col: int) -> float:
             """The real shield's budget after the pending step landed in ``col``."""
-            other = copy.copy(self.shield)
-            other.action_mask(col)
-            return other.budget
+            return budget_in(self.shield, col)
 
         @rule(proposal=st.integers(0, 2), outcome=st.integers(0, 2),
               env_mask=st.none() | st.lists(st.booleans(), min_size=3, max_size=3))
@@ -378,16 +278,15 @@ def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
             if self.state is None:
                 self.restart(outcome)
             s = self.state
-            self.shield.action_mask(s)  # charges a pending step
-            b = self.shield.budget
+            b = budget_in(self.shield, s)
             fitting = np.where(self.mdp.available[s] & (self.q[s] <= b), self.q[s], -1.0)
             self._decide_and_draw(s, int(np.argmax(fitting)), outcome, None)
 
         def _unaffordable(self) -> list[int]:
             s = self.state
-            self.shield.action_mask(s)  # charges a pending step
+            b = budget_in(self.shield, s)
             return [a for a in range(self.spec.k) if self.mdp.available[s, a]
-                    and self.q[s, a] > self.shield.budget]
+                    and self.q[s, a] > b]
 
         @precondition(lambda self: self.state is not None and self._unaffordable())
         @rule(choice=st.integers(0, 2), outcome=st.integers(0, 2))
@@ -448,8 +347,7 @@ def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
         def budget_bounds(self) -> None:
             if self.state is None:
                 return
-            self.shield.action_mask(self.state)  # charges a pending step
-            b = self.shield.budget
+            b = budget_in(self.shield, self.state)
             assert 0.0 <= b <= 1.0, f"budget {b}"
             if not self.overdrawn:
                 assert b >= self.v[self.state] - SLACK, (
@@ -481,6 +379,16 @@ def ignores_one_actions_failures(mdp: FiniteMDP) -> Shield:
             matrix[r, mdp.done] = matrix[r, mdp.done] + p
     return winning_region_shield(FiniteMDP(mdp.n_states, mdp.n_actions, matrix.tocsr(),
                                            mdp.available, mdp.unsafe_states, mdp.initial))
+
+
+class ForgetsTheCharge(RiskBudgetShield):
+    """Defect: the update forgets to subtract q(s, a): b' = min(1, v(s') + b)."""
+
+    def _budget_at(self, s):
+        if self._pending is not None:
+            self._pending = None
+            self.budget = min(1.0, self._v_list[s] + self.budget)
+        return super()._budget_at(s)
 
 
 class PermitsUpToTheEpisodeBound(RiskBudgetShield):
