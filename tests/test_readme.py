@@ -42,7 +42,10 @@ def test_the_test_command_is_what_ci_runs():
     test_command = next(c for c in commands if "pytest" in c)
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     install, run = test_command.split(" && ")
-    # CI runs the two halves as timed steps, in this order, and spells pip as python -m pip.
+    # CI runs the two halves as timed steps, in this order, spells pip as python -m pip
+    # and installs within its lock (the only difference from the user's command).
     steps = [line for line in ci.splitlines() if line.startswith("step ")]
-    assert steps[0].endswith(f"python -m {install}")
+    assert install.startswith("pip install ")
+    locked = install.replace("pip install ", "pip install -c .ci/constraints.txt ", 1)
+    assert steps[0].endswith(f"python -m {locked}")
     assert steps[1].endswith(f" {run}")

@@ -64,6 +64,7 @@ PUBLIC_MODULES = (
     "shieldkit.calibration",
     "shieldkit.testing",
     "shieldkit.learners",
+    "shieldkit.learners.callbacks",
     "shieldkit.formal",
     "shieldkit.formal.storm",
     "shieldkit.experiments",

@@ -9,6 +9,11 @@ RandomLearner()
 Q-learning, the paper's learner) or a Stable-Baselines3 algorithm (``"dqn"``, ``"ppo"``,
 ``"a2c"``, ``"maskable-ppo"``; ``pip install 'shieldkit[sb3]'``), trained through
 :class:`~shieldkit.wrappers.ShieldWrapper` with the learner's own preferences.
+
+Training an SB3 model of your own on a ``ShieldWrapper`` environment:
+``shieldkit.learners.callbacks.ShieldCallback`` (a ``BaseCallback``; that module imports
+Stable-Baselines3) hooks the model's preferences for the wrapper during training and
+makes the model learn from the executed action.
 """
 
 from __future__ import annotations

@@ -7,7 +7,11 @@ probabilities, so that the "best" fallback executes the learner's own best permi
 action. MaskablePPO samples among the actions the shield permits (preemptive use, the
 wrapper's ``action_masks()``), so the shield has nothing left to override. The model's
 preferences come from :class:`~shieldkit.learners.preferences.ModelPreferences`, which
-reuses the forward pass SB3 made for the step.
+reuses the forward pass SB3 made for the step. Training runs with SB3's own callback
+machinery: :class:`~shieldkit.learners.callbacks.ShieldCallback` (the preference hooks,
+removed when training ends, and the executed action in the model's buffer) and a budget
+callback (:class:`~shieldkit.learners.callbacks.StopTrainingOnMaxSteps` or SB3's
+``StopTrainingOnMaxEpisodes``) in a ``CallbackList``.
 """
 
 from __future__ import annotations
@@ -16,8 +20,8 @@ import inspect
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
+from shieldkit._threads import torch_threads
 from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.learner import Learner, check_budget
@@ -53,70 +57,6 @@ def algorithm_class(name: str) -> type:
                           f"not installed: pip install 'shieldkit[sb3]'") from error
     found: type = getattr(loaded, cls)
     return found
-
-
-class _Callback:
-    """Called by ``learn`` after every environment step, before SB3 stores the step.
-
-    Stops training when the recorder has seen the budget (steps or episodes). With
-    ``executed=True``, the stored transition gets the action the shield executed instead
-    of the one the model proposed (what the tabular agents learn from too): in place, in
-    the arrays SB3 is about to store (``buffer_actions`` of an off-policy algorithm;
-    ``actions`` and their ``log_probs`` under the current policy for an on-policy one).
-    """
-
-    def __init__(self, recorder: EpisodeRecorder, episodes: int | None, steps: int | None,
-                 executed: bool, source: ModelPreferences | None):
-        self.recorder, self.episodes, self.steps = recorder, episodes, steps
-        self.executed, self.source = executed, source
-
-    def __call__(self, local_vars: dict[str, Any], global_vars: dict[str, Any]) -> bool:
-        if self.executed:
-            _store_executed(local_vars, self.source)
-        if self.steps is not None:
-            return self.recorder.total_steps < self.steps
-        return self.recorder.episodes < (self.episodes or 0)
-
-
-def _store_executed(local_vars: dict[str, Any], source: ModelPreferences | None = None
-                    ) -> None:
-    infos = local_vars["infos"]
-    if len(infos) == 1:  # one environment: no arrays for the common, unchanged case
-        done = infos[0]["shield"]["executed"]
-        stored = local_vars.get("buffer_actions")
-        if stored is None:
-            stored = local_vars.get("actions")
-        if stored is not None and stored.size == 1 and stored.item() == done:
-            return
-    executed = np.array([info["shield"]["executed"] for info in infos])
-    if "buffer_actions" in local_vars:  # off-policy (DQN): the replay buffer's action
-        stored = local_vars["buffer_actions"]
-        if not np.array_equal(stored.reshape(-1), executed):
-            stored[...] = executed.reshape(stored.shape)  # in place: SB3 stores this array
-        return
-    if not {"actions", "log_probs", "obs_tensor"} <= local_vars.keys():
-        raise RuntimeError("this Stable-Baselines3 version's collect_rollouts has no "
-                           "'buffer_actions' nor 'actions'/'log_probs'/'obs_tensor': "
-                           "learn_from='executed' cannot reach the stored actions; use "
-                           "learn_from='proposed'")
-    actions = local_vars["actions"]
-    if np.array_equal(actions.reshape(-1), executed):
-        return
-    import torch
-
-    actions[...] = executed.reshape(actions.shape)
-    log_probs = local_vars["log_probs"]
-    if source is not None and len(executed) == 1:
-        # the rollout's logits of this very observation (torch, the same arithmetic)
-        reused = source.log_prob(local_vars["obs_tensor"].numpy(), int(executed[0]))
-        if reused is not None:
-            log_probs[0] = reused
-            return
-    policy = local_vars["self"].policy
-    with torch.no_grad():
-        distribution = policy.get_distribution(local_vars["obs_tensor"])
-        fresh = distribution.log_prob(torch.as_tensor(executed, device=policy.device))
-    log_probs.copy_(fresh)  # the policy's probability of what was done
 
 
 class SB3Learner(Learner):
@@ -177,8 +117,6 @@ class SB3Learner(Learner):
     def run(self, env: gym.Env, shield: Shield | None, *, seed: int,
             episodes: int | None = None, steps: int | None = None,
             max_steps: int | None = None) -> dict[str, list]:
-        import torch
-
         episodes, steps = check_budget(episodes, steps)
         if shield is not None and not isinstance(env.action_space, gym.spaces.Discrete):
             raise InvalidInputError(f"a shielded {self.algorithm} run needs a Discrete "
@@ -199,23 +137,36 @@ class SB3Learner(Learner):
         if shield is not None:
             env = TimedShieldWrapper(env, shield, preferences=source)
         recorder = EpisodeRecorder(env)
-        threads = torch.get_num_threads()
-        torch.set_num_threads(self.threads)
-        try:
+        from stable_baselines3.common.callbacks import (
+            BaseCallback,
+            CallbackList,
+            StopTrainingOnMaxEpisodes,
+        )
+
+        from shieldkit.learners.callbacks import ShieldCallback, StopTrainingOnMaxSteps
+
+        # learn() may stop at a rollout boundary past total_timesteps; the budget
+        # callback stops it exactly. Schedules (DQN's epsilon, learning rates) run over
+        # total_timesteps: for an episode budget, episodes x episode limit.
+        total = steps if steps is not None else episodes * horizon  # type: ignore[operator]
+        callbacks: list[BaseCallback] = [
+            StopTrainingOnMaxSteps(steps) if steps is not None
+            else StopTrainingOnMaxEpisodes(episodes)]  # type: ignore[arg-type]
+        # MaskablePPO proposes permitted actions only: nothing to replace.
+        executed = (shield is not None and self.learn_from == "executed"
+                    and self.algorithm != "maskable-ppo")
+        if source is not None or executed:
+            callbacks.insert(0, ShieldCallback(
+                source, learn_from="executed" if executed else "proposed"))
+        with torch_threads(self.threads):
             model = cls(self.policy, recorder, seed=seed, device="cpu", verbose=0,
                         **self.params)
             if source is not None:
                 source.bind(model)
-            # learn() may stop at a rollout boundary past total_timesteps; the callback
-            # stops it exactly at the budget. Schedules (DQN's epsilon, learning rates)
-            # run over total_timesteps: for an episode budget, episodes x episode limit.
-            total = steps if steps is not None else episodes * horizon  # type: ignore[operator]
-            # MaskablePPO proposes permitted actions only: nothing to replace.
-            executed = (shield is not None and self.learn_from == "executed"
-                        and self.algorithm != "maskable-ppo")
-            model.learn(total_timesteps=total,
-                        callback=_Callback(recorder, episodes, steps, executed, source))
-        finally:
-            torch.set_num_threads(threads)
+            try:
+                model.learn(total_timesteps=total, callback=CallbackList(callbacks))
+            finally:  # SB3 skips on_training_end when learn raises
+                if source is not None:
+                    source.detach()
         recorder.flush()
         return recorder.as_dict()

@@ -9,7 +9,7 @@ from scipy import stats
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation import Comparison, compare
 from shieldkit.evaluation.learner import Learner, RandomLearner, TabularLearner
-from tests.learners.conftest import cliff_env, cliff_shield
+from tests._support.learners import cliff_env, cliff_shield
 
 BUDGET = {"seeds": 2, "steps": 300, "max_steps": 100, "progress": False}
 

@@ -8,7 +8,7 @@ import pytest
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation import METRICS, train_agent
 from shieldkit.evaluation.learner import RandomLearner, TabularLearner, check_budget
-from tests.learners.conftest import cliff_env, cliff_shield
+from tests._support.learners import cliff_env, cliff_shield
 
 
 def test_tabular_learner_equals_train_agent():

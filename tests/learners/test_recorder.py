@@ -12,7 +12,7 @@ from shieldkit import OraclePredictor, Shield
 from shieldkit.envs.cliff_walking import CliffWalkingModel, GridFeatures
 from shieldkit.learners import EpisodeRecorder, TimedShieldWrapper
 from shieldkit.wrappers import ShieldWrapper
-from tests.learners.conftest import cliff_env, cliff_shield
+from tests._support.learners import cliff_env, cliff_shield
 
 
 def _live_shield() -> Shield:

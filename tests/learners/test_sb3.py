@@ -15,7 +15,7 @@ from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation import METRICS
 from shieldkit.learners import make_learner, sb3
 from shieldkit.learners.recorder import TimedShieldWrapper
-from tests.learners.conftest import cliff_env, cliff_shield
+from tests._support.learners import cliff_env, cliff_shield
 
 #: Small enough for a few hundred steps to train at all.
 PARAMS = {"dqn": {"learning_starts": 50, "buffer_size": 1000},
@@ -142,16 +142,18 @@ def test_torch_threads_are_restored():
 
 def _recording_algorithm(monkeypatch, name):
     """Patch the algorithm class with one that keeps what it stores: DQN's replay buffer
-    (read after the run), PPO/A2C's rollout buffers at every update."""
+    (read after the run), PPO/A2C's rollout buffers at every update (public methods
+    only: ``learn`` and ``train``; no ``__init__``, whose signature names the
+    parameters)."""
     base = sb3.algorithm_class(name)
 
     class Keeping(base):
         built: ClassVar[list] = []
 
-        def _setup_model(self):  # not __init__: its signature names the parameters
-            super()._setup_model()
+        def learn(self, *args, **kwargs):
             Keeping.built.append(self)
             self.rollouts = []
+            return super().learn(*args, **kwargs)
 
         def train(self, *args, **kwargs):
             if hasattr(self, "rollout_buffer"):
@@ -183,13 +185,23 @@ def test_dqn_stores_the_executed_action(monkeypatch, learn_from):
     proposed = np.array([d.proposed for d, _ in gated])[:len(stored)]
     assert (executed != proposed).sum() > 20
     assert np.array_equal(stored, executed if learn_from == "executed" else proposed)
+    # so a blocked action is never in the buffer when learning from the executed one
+    shield = cliff_shield()
+    observations = model.replay_buffer.observations[:len(stored)].reshape(-1)
+    blocked = [not shield.action_mask(int(o))[a] for o, a in zip(observations, stored,
+                                                                  strict=True)]
+    assert (sum(blocked) == 0) == (learn_from == "executed")
 
 
-@pytest.mark.parametrize("name", ["ppo", "a2c"])
-def test_on_policy_learners_store_executed_actions_with_their_log_probs(monkeypatch, name):
+@pytest.mark.parametrize(("name", "preferences"), [("ppo", True), ("a2c", True),
+                                                   ("ppo", False)])
+def test_on_policy_learners_store_executed_actions_with_their_log_probs(monkeypatch, name,
+                                                                        preferences):
+    """With preferences, the log-probabilities come from the rollout's own logits; without
+    them (nothing cached), from a forward pass: the policy's either way."""
     Keeping = _recording_algorithm(monkeypatch, name)
-    make_learner(name, **PARAMS[name]).run(cliff_env(), cliff_shield(), seed=1, steps=STEPS,
-                                           max_steps=100)
+    make_learner(name, preferences=preferences, **PARAMS[name]).run(
+        cliff_env(), cliff_shield(), seed=1, steps=STEPS, max_steps=100)
     gated = RecordingWrapper.last.gated
     executed = np.array([d.action for d, _ in gated])
     rollouts = Keeping.built[-1].rollouts
@@ -200,6 +212,8 @@ def test_on_policy_learners_store_executed_actions_with_their_log_probs(monkeypa
         # the stored log-probabilities are the policy's, for the stored (executed) actions
         np.testing.assert_allclose(stored, now, rtol=1e-5, atol=1e-6)
         offset += len(actions)
+    proposed = np.array([d.proposed for d, _ in gated])[:offset]
+    assert (proposed != executed[:offset]).sum() > 10  # the shield changed stored steps
 
 
 class CheckingWrapper(TimedShieldWrapper):

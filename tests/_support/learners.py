@@ -1,4 +1,5 @@
-"""Cliff Walking and its exact shield, shared by the learner tests."""
+"""Cliff Walking and its exact shield, shared by the learner tests (tests/learners,
+tests/evaluation)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from shieldkit.envs.cliff_walking import CliffWalkingEnv, CliffWalkingModel, Gri
 
 
 def cliff_env() -> CliffWalkingEnv:
+    """The full 12x4 Cliff Walking grid (a factory: ``compare`` takes it as ``env``)."""
     return CliffWalkingEnv(12, 4)
 
 
