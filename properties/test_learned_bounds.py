@@ -47,16 +47,15 @@ from shieldkit.formal.confidence import ConfidenceRegion
 @st.composite
 def counts_tables(draw: Any) -> TransitionCounts:
     """Counts of 1-4 states x 1-3 actions; a row is empty or holds 1-4 outcomes."""
-    n, k = draw(st.integers(1, 4), label="n_states"), draw(st.integers(1, 3), label="k")
+    n, k = draw(st.integers(1, 4)), draw(st.integers(1, 3))  # states, actions
     table = np.zeros((n * k, n + 2))
     for row in range(n * k):
-        if draw(st.booleans(), label="visited"):
+        if draw(st.booleans()):  # the pair was visited
             cols = draw(st.lists(st.integers(0, n + 1), min_size=1, max_size=4,
-                                 unique=True), label="outcomes")
-            big = draw(st.booleans(), label="many visits")
+                                 unique=True))  # its observed outcomes
+            big = draw(st.booleans())  # many visits or few
             table[row, cols] = draw(st.lists(st.integers(1, 500 if big else 12),
-                                             min_size=len(cols), max_size=len(cols)),
-                                    label="counts")
+                                             min_size=len(cols), max_size=len(cols)))
     return TransitionCounts(n, k, sp.csr_matrix(table))
 
 

@@ -1,4 +1,5 @@
-"""Deciding many states at once: one scoring call, the shield's rule per row."""
+"""Deciding states already scored: many at once (one scoring call, the shield's rule per
+row), or one whose risk row the caller has."""
 
 from __future__ import annotations
 
@@ -6,11 +7,34 @@ from typing import Any
 
 import numpy as np
 
+from shieldkit._decision_table import make_decision
 from shieldkit._replacement import Replacer
 from shieldkit._scoring import FEW_ACTIONS
-from shieldkit.decision import BatchDecision
+from shieldkit.decision import BatchDecision, Decision
 from shieldkit.decision import permitted as permitted_by_rule
 from shieldkit.errors import InvalidInputError
+
+
+def decide_row(shield: Any, replacer: Replacer, state: Any, action: int, risk: Any,
+               permitted: Any, preferences: Any, action_mask: Any) -> Decision:
+    """:meth:`shieldkit.Shield.decide_scored` (see there) of a checked ``action``: the
+    permission rule on ``risk`` within ``permitted`` and the environment mask, then the
+    shield's replacement rule; the counters are the shield's."""
+    risk = np.asarray(risk, dtype=np.float64)
+    mask = np.asarray(permitted, dtype=bool)
+    k = shield.n_actions
+    if risk.shape != (k,) or mask.shape != (k,):
+        raise InvalidInputError(f"risk and permitted have shapes {risk.shape} and "
+                                f"{mask.shape}, expected ({k},)")
+    mask = mask & permitted_by_rule(risk, shield.threshold)
+    available = None if action_mask is None else shield._check_mask(action_mask)
+    if available is not None:
+        mask = mask & available
+    if mask[action]:
+        shield.stats.decisions += 1
+        return make_decision(int(action), int(action), risk, mask, False, False)
+    values = risk.tolist() if k <= FEW_ACTIONS else None
+    return replacer.replace(state, int(action), risk, mask, preferences, available, values)
 
 
 def decide_rows(shield: Any, replacer: Replacer, observations: Any, actions: Any,

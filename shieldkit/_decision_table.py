@@ -4,7 +4,8 @@ The table maps an observation to a dict ``action -> item``. A permitted action's
 its :class:`~shieldkit.decision.Decision` itself, so a permitted step costs two dict
 lookups. A blocked action's item is first the observation's :class:`_Row` and, after
 the first time it is asked, a :class:`_Blocked` entry holding the replacement
-(precomputed when the fallback allows it) and one cached decision per executed action.
+(precomputed when the fallback, or the shield's :class:`~shieldkit.fallback.WhenNonePermitted`
+rule when nothing is permitted, allows it) and one cached decision per executed action.
 Environment action masks get entries of their own, built on first sight.
 
 Nothing here decides anything new: the rows come from the predictor's batch answers and
@@ -14,14 +15,25 @@ Nothing here decides anything new: the rows come from the predictor's batch answ
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from shieldkit.decision import Decision, permitted
+from shieldkit._scoring import checked_output
+from shieldkit.decision import Decision, permitted, valid_risk
 from shieldkit.errors import InvalidInputError
-from shieldkit.fallback import Fallback
+from shieldkit.fallback import (  # the rules, written once (re-exported for old imports)
+    Fallback,
+    WhenNonePermitted,
+    checked_answer,
+    least_risky_of,
+    no_safe_replacement,
+)
+from shieldkit.features import FeatureMap
+from shieldkit.predictors.base import EffectPredictor
+
+__all__ = ["MAX_MASKED_ENTRIES", "DecisionTable", "checked_answer", "least_risky_of",
+           "make_decision", "no_safe_replacement"]
 
 #: Masked entries cached beyond the observations' own (one per distinct mask seen).
 MAX_MASKED_ENTRIES = 100_000
@@ -41,42 +53,6 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return array
 
 
-def least_risky_of(candidates: Sequence[int], risk: Sequence[float]) -> int:
-    """The first candidate of smallest risk; NaN counts as +inf; the first candidate
-    when no risk is a number."""
-    best, best_value = candidates[0], float("inf")
-    for action in candidates:
-        value = risk[action]
-        if value < best_value:  # False for NaN
-            best, best_value = action, value
-    return best
-
-
-def checked_answer(action: Any, candidates: Sequence[int]) -> int | None:
-    """A fallback's answer as an int if it is one of the permitted ``candidates``, else
-    None (a bool, a float or an action out of range is never accepted)."""
-    if action.__class__ is not int and not isinstance(action, np.integer):
-        return None
-    action = int(action)
-    return action if action in candidates else None
-
-
-def no_safe_replacement(proposed: int, available: Sequence[int], risk: Sequence[float]
-                        ) -> int | None:
-    """What a shield executes when it permits nothing: the least risky available action,
-    or the proposal itself when it is available and as little risky, since replacing it
-    would change the agent's choice for no safety. None when no available action has a
-    known risk (the predictor failed): the shield then asks its fallback."""
-    if not available:  # nothing available at all: keep the proposal
-        return proposed
-    if all(risk[a] != risk[a] for a in available):  # every risk NaN
-        return None
-    best = least_risky_of(available, risk)
-    if proposed in available and risk[proposed] == risk[best]:
-        return proposed
-    return best
-
-
 class _Row:
     """One observation (or observation and mask): risks and what they permit."""
 
@@ -94,9 +70,10 @@ class _Row:
 class _Blocked:
     """One blocked (observation, proposal): the replacement's cached decisions.
 
-    ``fixed`` is the decision when it does not depend on the agent's preferences (None
-    otherwise); ``rejected`` says the fallback's own answer was not permitted, so each
-    use counts a fallback rejection.
+    ``fixed`` is the decision when it does not depend on the agent's preferences nor on
+    a user callable (None otherwise); ``rejected`` says the fallback's own answer was not
+    permitted (or, when nothing is, the declared action is unavailable), so each use
+    counts a fallback rejection.
     """
 
     __slots__ = ("candidates", "fixed", "no_safe", "outcomes", "proposed", "rejected",
@@ -133,6 +110,27 @@ def _entry(row: _Row, n_actions: int) -> dict[int, Any]:
     return entry
 
 
+def build_table(predictor: EffectPredictor, features: FeatureMap, threshold: float,
+                fallback: Fallback, when_none_permitted: WhenNonePermitted | None = None
+                ) -> DecisionTable | None:
+    """The table of every observation of ``features`` (finite), from one batch call of
+    ``predictor``; None if the predictor raises or breaks the output contract anywhere
+    (the shield then scores live, where each failure is counted and fails closed)."""
+    observations = features.all_observations()
+    states = features.transform(observations)
+    n, k = len(observations), predictor.n_actions_
+    try:
+        risk = predictor.predict_proba_unchecked(np.repeat(states, k, axis=0),
+                                                 np.tile(np.arange(k), n))
+        risk = checked_output(risk, (n * k,)).reshape(n, k)
+    except Exception:  # a failing predictor is scored live, fail-closed
+        return None
+    if not valid_risk(risk).all():
+        return None  # scored live, where failures are counted per decision
+    return DecisionTable(observations.tolist(), risk, threshold, fallback,
+                         when_none_permitted)
+
+
 class DecisionTable:
     """The decisions of one shield (predictor, threshold, fallback) over observations.
 
@@ -144,13 +142,17 @@ class DecisionTable:
         Valid probabilities (the shield builds no table from a failing predictor).
     threshold : float
     fallback : Fallback
+    when_none_permitted : WhenNonePermitted or None
+        The rule when nothing is permitted (None: ``"least-risky"``).
     """
 
     def __init__(self, observations: list[Any], risk: np.ndarray, threshold: float,
-                 fallback: Fallback) -> None:
+                 fallback: Fallback, when_none_permitted: WhenNonePermitted | None = None
+                 ) -> None:
         self.n_actions = risk.shape[1]
         self.threshold = threshold
         self.fallback = fallback
+        self.none_permitted = when_none_permitted or WhenNonePermitted()
         self._precompute_fallback = fallback.precomputable
         # For the shield's inlined fast path of a blocked proposal (Shield.decide).
         self.uses_preferences = fallback.uses_preferences
@@ -169,6 +171,31 @@ class DecisionTable:
     def row(self, observation: Any) -> _Row:
         """The row of an observation (KeyError if unknown)."""
         return self._rows[observation]
+
+    def score_rows(self, observations: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Risk and permitted mask of a batch of observations, (n, n_actions) each."""
+        rows = [self._rows[self.key(obs)] for obs in observations]
+        k = self.n_actions
+        return (np.array([row.risk for row in rows]).reshape(-1, k),
+                np.array([row.permitted for row in rows]).reshape(-1, k))
+
+    def key(self, observation: Any) -> Any:
+        """The key of an observation: itself, or the scalar of a 0-d or one-element array
+        (which the live path accepts too); raises InvalidInputError for anything else."""
+        entries = self.entries
+        try:
+            if observation in entries:
+                return observation
+        except TypeError:  # an unhashable array
+            pass
+        try:
+            array = np.asarray(observation)
+            if array.size == 1 and array.dtype.kind in "biuf" and array.item() in entries:
+                return array.item()
+        except (TypeError, ValueError):
+            pass
+        raise InvalidInputError(f"state == {observation!r}, must be an observation in "
+                                f"[0, {len(entries)})")
 
     def masked_entry(self, observation: Any, mask: Any) -> dict[int, Any]:
         """The entry of an observation under an environment mask (array-like of bool or
@@ -208,10 +235,13 @@ class DecisionTable:
         row: _Row = item
         fixed, rejected = None, False
         if not row.candidates:  # nothing permitted: the same answer whatever the fallback
-            action = no_safe_replacement(proposed, row.available, row.risk_values)
-            assert action is not None  # a table holds valid risks only: never all NaN
-            fixed = make_decision(action, proposed, row.risk, row.permitted,
-                                  action != proposed, True)
+            rule = self.none_permitted
+            if rule.precomputable:  # else (a callable) decided per call by the Replacer
+                action, rejected = rule.choose(None, proposed, row.risk, row.risk_values,
+                                               row.available)
+                assert action is not None  # a table holds valid risks only: never all NaN
+                fixed = make_decision(action, proposed, row.risk, row.permitted,
+                                      action != proposed, True)
         elif self._precompute_fallback:
             try:
                 answer = self.fallback.choose_fast(proposed, row.candidates,

@@ -3,12 +3,13 @@
 When the proposal is not permitted, the shield asks its fallback for a replacement among
 the permitted actions and checks the answer again: an answer that is not a permitted
 action (or a fallback that raises) is replaced by the least risky permitted action and
-counted as a rejection. When nothing is permitted the fallback is not asked: the shield
-executes the least risky available action (the proposal itself when it ties) and flags
-the decision (:func:`~shieldkit._decision_table.no_safe_replacement`). If no risk is
-known at all (the predictor failed), the proposal cannot be trusted either: the fallback
-chooses among the available actions (a ``fixed:<a>`` fallback is the natural "safe
-default"), and the decision is flagged.
+counted as a rejection. When nothing is permitted the fallback is not asked: the shield's
+:class:`~shieldkit.fallback.WhenNonePermitted` rule chooses (by default the least risky
+available action, the proposal itself when it ties; or the action the user declared
+safe; or a user callable, whose answer is checked) and the decision is flagged. If no
+risk is known at all (the predictor failed) and no action was declared, the proposal
+cannot be trusted either: the fallback chooses among the available actions (a
+``fixed:<a>`` fallback is the natural "safe default"), and the decision is flagged.
 """
 
 from __future__ import annotations
@@ -17,16 +18,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from shieldkit._decision_table import (
-    checked_answer,
-    least_risky_of,
-    make_decision,
-    no_safe_replacement,
-)
+from shieldkit._decision_table import make_decision
 from shieldkit._scoring import FEW_ACTIONS
 from shieldkit.decision import Decision, ShieldStats
 from shieldkit.errors import InvalidInputError
-from shieldkit.fallback import Fallback
+from shieldkit.fallback import Fallback, WhenNonePermitted, checked_answer, least_risky_of
 
 
 class Replacer:
@@ -38,10 +34,14 @@ class Replacer:
     n_actions : int
     stats : ShieldStats
         The shield's counters (decisions, overrides, no-safe-action events, rejections).
+    when_none_permitted : WhenNonePermitted or None
+        The rule when nothing is permitted (None: ``"least-risky"``).
     """
 
-    def __init__(self, fallback: Fallback, n_actions: int, stats: ShieldStats) -> None:
+    def __init__(self, fallback: Fallback, n_actions: int, stats: ShieldStats,
+                 when_none_permitted: WhenNonePermitted | None = None) -> None:
         self.fallback = fallback
+        self.none_permitted = when_none_permitted or WhenNonePermitted()
         self.n_actions = n_actions
         self.stats = stats
         self._uses_preferences = fallback.uses_preferences
@@ -112,21 +112,10 @@ class Replacer:
                     stats.overrides += 1
                     return make_decision(answer, proposed, risk, mask, True, False)
         if not candidates:
-            stats.no_safe_action += 1
             usable = (self._every_action if available is None
                       else tuple(np.flatnonzero(available).tolist()))
-            action = no_safe_replacement(proposed, usable, values)
-            if action is None:  # nothing known: the fallback's choice, never the proposal's
-                allowed = np.zeros(self.n_actions, dtype=bool)
-                allowed[list(usable)] = True
-                action = self.answer(state, proposed, risk, allowed, preferences, usable,
-                                     None)
-                if action is None:
-                    stats.fallback_rejections += 1
-                    action = usable[0]
-            if action != proposed:
-                stats.overrides += 1
-            return make_decision(action, proposed, risk, mask, action != proposed, True)
+            return self.none_permitted_decision(state, proposed, risk, mask, preferences,
+                                                usable, values)
         answer = self.answer(state, proposed, risk, mask, preferences, candidates,
                              values if len(values) <= FEW_ACTIONS else None)
         if answer is None:
@@ -135,12 +124,39 @@ class Replacer:
         stats.overrides += 1
         return make_decision(answer, proposed, risk, mask, True, False)
 
+    def none_permitted_decision(self, state: Any, proposed: int, risk: np.ndarray,
+                                mask: np.ndarray, preferences: Any,
+                                usable: tuple[int, ...], values: list) -> Decision:
+        """The decision when nothing is permitted (``mask`` all False): the shield's
+        :class:`~shieldkit.fallback.WhenNonePermitted` rule among the ``usable`` actions,
+        counted (no-safe-action event, override, rejection; not the decision itself)."""
+        stats = self.stats
+        stats.no_safe_action += 1
+        action, rejected = self.none_permitted.choose(state, proposed, risk, values, usable)
+        if rejected:
+            stats.fallback_rejections += 1
+        if action is None:  # nothing known: the fallback's choice, never the proposal's
+            allowed = np.zeros(self.n_actions, dtype=bool)
+            allowed[list(usable)] = True
+            action = self.answer(state, proposed, risk, allowed, preferences, usable, None)
+            if action is None:
+                stats.fallback_rejections += 1
+                action = usable[0]
+        if action != proposed:
+            stats.overrides += 1
+        return make_decision(action, proposed, risk, mask, action != proposed, True)
+
     def replace_precomputed(self, blocked: Any, state: Any, preferences: Any) -> Decision:
         """The decision for a blocked table entry (:class:`_decision_table._Blocked`) of
         the observation ``state``."""
         stats = self.stats
         stats.decisions += 1
         decision = blocked.fixed
+        if decision is None and blocked.no_safe:  # a callable rule: asked every time
+            row = blocked.row
+            return self.none_permitted_decision(state, blocked.proposed, row.risk,
+                                                row.permitted, preferences, row.available,
+                                                row.risk_values)
         if decision is None or (preferences is not None and self._uses_preferences
                                 and not decision.no_safe_action):
             row = blocked.row

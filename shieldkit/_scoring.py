@@ -2,8 +2,12 @@
 
 A :class:`Scorer` turns an observation into the predictor's state (through the feature
 map), asks the predictor for the risk of every action, and applies the permission rule
-(:mod:`shieldkit.decision`). A predictor that raises, or answers NaN or outside [0, 1],
-permits nothing there and is counted in ``stats.predictor_failures``.
+(:mod:`shieldkit.decision`). A predictor that raises, or breaks the output contract that
+:meth:`~shieldkit.predictors.EffectPredictor.predict_proba` checks (not a numpy array of
+the expected shape and a real dtype, :func:`~shieldkit.predictors.base.output_problem`;
+or NaN, or outside [0, 1]), permits nothing there and is counted in
+``stats.predictor_failures``. The common answer (a float64 array of the right shape) is
+recognised by two attribute tests, so the check costs the fast path nothing.
 """
 
 from __future__ import annotations
@@ -14,15 +18,39 @@ import numpy as np
 
 from shieldkit._validation import check_states
 from shieldkit.decision import ShieldStats, permitted, valid_risk
-from shieldkit.errors import InvalidInputError
+from shieldkit.errors import BackendContractError, InvalidInputError
 from shieldkit.features import FeatureMap
-from shieldkit.predictors.base import EffectPredictor
+from shieldkit.predictors.base import EffectPredictor, output_problem
 
 #: Up to this many actions a state's risks are checked as Python floats (measured: a few
 #: numpy calls on a 4-vector cost ~3 µs, the same in Python ~0.5 µs).
 FEW_ACTIONS = 16
 
 _NAN = float("nan")
+
+
+def checked_output(proba: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """A predictor's raw answer as float64 of ``shape`` if it keeps the structural
+    contract (:func:`~shieldkit.predictors.base.output_problem`), else raise
+    :class:`~shieldkit.errors.BackendContractError` (the caller counts a failure). The
+    values are checked by the caller."""
+    if proba.__class__ is np.ndarray and proba.dtype == np.float64 and proba.shape == shape:
+        return proba
+    problem = output_problem(proba, shape)
+    if problem is not None:
+        raise BackendContractError(problem)
+    return np.asarray(proba, dtype=np.float64)
+
+
+def check_mask(action_mask: Any, n_actions: int) -> np.ndarray:
+    """An environment's action mask as bool of shape (n_actions,), or raise."""
+    if action_mask.__class__ is np.ndarray and action_mask.shape == (n_actions,):
+        return action_mask if action_mask.dtype == np.bool_ else action_mask.astype(bool)
+    mask = np.asarray(action_mask, dtype=bool)
+    if mask.shape != (n_actions,):
+        raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
+                                f"({n_actions},)")
+    return mask
 
 
 def readonly(array: np.ndarray) -> np.ndarray:
@@ -86,10 +114,9 @@ class Scorer:
         k = self.n_actions
         try:
             risk = self.predictor.risk_unchecked(state)
-            if risk.__class__ is not np.ndarray or risk.dtype != np.float64:
-                risk = np.asarray(risk, dtype=np.float64)
-            if risk.shape != (k,):
-                raise ValueError(f"risk has shape {risk.shape}, expected ({k},)")
+            if (risk.__class__ is not np.ndarray or risk.dtype != np.float64
+                    or risk.shape != (k,)):
+                risk = checked_output(risk, (k,))  # raises if a list, (k, 1), ...
         except Exception:  # fail closed on any predictor failure
             self.stats.predictor_failures += 1
             return np.full(k, np.nan), self.mask_of([False] * k), [_NAN] * k
@@ -130,7 +157,7 @@ class Scorer:
         try:
             risk = self.predictor.predict_proba_unchecked(
                 np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
-            risk = np.asarray(risk, dtype=np.float64).reshape(n, k)
+            risk = checked_output(risk, (n * k,)).reshape(n, k)
         except Exception:  # fail closed on any predictor failure
             self.stats.predictor_failures += n
             return np.full((n, k), np.nan), np.zeros((n, k), dtype=bool)

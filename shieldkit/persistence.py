@@ -24,6 +24,8 @@ from shieldkit.errors import PersistenceError
 FORMAT_NAME = "shieldkit"
 FORMAT_VERSION = 1
 _HEADER_KEY = "__header__"
+#: What writes each kind of file, for messages.
+_WRITERS = {"predictor": "EffectPredictor.save", "shield": "Shield.save"}
 
 
 def write_archive(path: str | os.PathLike, header: dict[str, Any],
@@ -73,18 +75,28 @@ def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
     Raises
     ------
     PersistenceError
-        If the file is missing, truncated, corrupted, not a shieldkit file, of another
-        format version or kind, or an array's shape or dtype differs from the header.
+        If the path is a directory or missing, or the file is truncated, corrupted, not a
+        shieldkit file, of another format version or kind, or an array's shape or dtype
+        differs from the header. Every file handle is closed before it is raised.
     """
     path = Path(path)
+    writer = _WRITERS.get(kind, "shieldkit")
+    if path.is_dir():
+        raise PersistenceError(f"path == {str(path)!r} is a directory, expected a file "
+                               f"saved by {writer}")
     if not path.is_file():
-        raise PersistenceError(f"path == {str(path)!r}: no such file")
+        raise PersistenceError(f"path == {str(path)!r}: no such file (expected a file "
+                               f"saved by {writer})")
     try:
-        loaded = np.load(path, allow_pickle=False)
-        if not isinstance(loaded, NpzFile):  # a bare .npy array: not a shieldkit archive
-            raise ValueError(f"it holds a single {type(loaded).__name__}, not an .npz archive")
-        with loaded as archive:
-            members = {name: archive[name] for name in archive.files}
+        # The handle is ours, so it is closed whatever np.load or the zip reader raise
+        # (np.load(path) leaks its own handle when the zip directory is unreadable).
+        with open(path, "rb") as handle:
+            loaded = np.load(handle, allow_pickle=False)
+            if not isinstance(loaded, NpzFile):  # a bare .npy array: not an archive
+                raise ValueError(f"it holds a single {type(loaded).__name__}, not an .npz "
+                                 f"archive")
+            with loaded as archive:
+                members = {name: archive[name] for name in archive.files}
     # zipfile raises NotImplementedError or RuntimeError when a corrupted byte changes
     # a member's compression method or flags.
     except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError,
@@ -104,7 +116,8 @@ def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
     if header.get("format") != FORMAT_NAME:
         raise PersistenceError(f"{str(path)!r} is not a shieldkit file "
                                f"(format == {header.get('format')!r})")
-    if header.get("format_version") != FORMAT_VERSION:
+    version = header.get("format_version")
+    if type(version) is not int or version != FORMAT_VERSION:  # not 1.0, not True
         raise PersistenceError(
             f"{str(path)!r} has format_version == {header.get('format_version')!r}; this "
             f"shieldkit reads version {FORMAT_VERSION}"

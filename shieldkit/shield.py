@@ -28,15 +28,22 @@ from typing import Any
 import numpy as np
 
 from shieldkit import _config
-from shieldkit._batch import decide_rows
-from shieldkit._decision_table import DecisionTable, _Blocked, make_decision
+from shieldkit._batch import decide_row, decide_rows
+from shieldkit._decision_table import _Blocked, build_table, make_decision
 from shieldkit._replacement import Replacer
-from shieldkit._scoring import FEW_ACTIONS, Scorer
+from shieldkit._scoring import Scorer, check_mask
 from shieldkit._validation import check_int, check_probability
-from shieldkit.decision import BatchDecision, Decision, ShieldStats, valid_risk
-from shieldkit.decision import permitted as permitted_by_rule
-from shieldkit.errors import InvalidInputError, NotFittedError
-from shieldkit.fallback import Fallback, FallbackCallable, FixedAction, make_fallback
+from shieldkit.decision import BatchDecision, Decision, ShieldStats
+from shieldkit.errors import InvalidInputError, NotFittedError, PersistenceError
+from shieldkit.fallback import (
+    LEAST_RISKY,
+    Fallback,
+    FallbackCallable,
+    FixedAction,
+    NonePermittedSpec,
+    WhenNonePermitted,
+    make_fallback,
+)
 from shieldkit.features import DiscreteIndex, FeatureMap
 from shieldkit.persistence import read_archive, write_archive
 from shieldkit.predictors.base import EffectPredictor
@@ -68,6 +75,12 @@ class Shield:
         the shield uses ``DiscreteIndex(n)`` and precomputes.
     precompute : bool, default True
         Score every (observation, action) once when the observation space is finite.
+    when_none_permitted : "least-risky", int or callable, default "least-risky"
+        What is executed when no action is permitted, flagged ``no_safe_action`` and
+        counted (:class:`~shieldkit.fallback.WhenNonePermitted`): the least risky
+        available action (the proposal when it ties: where every risk is 1 the proposal
+        is executed); an action the user declares safe (MiniGrid's "turn left"); or a
+        callable ``(state, proposed, risk) -> action``, its answer checked.
 
     Attributes
     ----------
@@ -92,7 +105,8 @@ class Shield:
 
     def __init__(self, predictor: EffectPredictor, threshold: float = 0.7,
                  fallback: str | Fallback | FallbackCallable = "best",
-                 features: FeatureMap | None = None, precompute: bool = True):
+                 features: FeatureMap | None = None, precompute: bool = True, *,
+                 when_none_permitted: NonePermittedSpec = LEAST_RISKY):
         if not isinstance(predictor, EffectPredictor):
             raise InvalidInputError(f"predictor == {predictor!r}, must be an EffectPredictor")
         if not predictor.is_fitted:
@@ -118,10 +132,16 @@ class Shield:
         self._features = features
         self._precompute = precompute
         self._n_actions = predictor.n_actions_
+        self._none_permitted = WhenNonePermitted(when_none_permitted, self._n_actions)
         self._stats = ShieldStats()
         self._scorer = Scorer(predictor, self._threshold, features, self._stats)
-        self._replacer = Replacer(self._fallback, self._n_actions, self._stats)
-        self._table = self._build_table() if precompute else None
+        self._replacer = Replacer(self._fallback, self._n_actions, self._stats,
+                                  self._none_permitted)
+        finite = (features is not None and features.n_observations is not None
+                  and features.n_observations <= MAX_PRECOMPUTED_OBSERVATIONS)
+        self._table = (build_table(predictor, features, self._threshold, self._fallback,
+                                   self._none_permitted)
+                       if precompute and finite and features is not None else None)
 
     # ------------------------------------------------------------------ read-only parts
     @property
@@ -138,6 +158,12 @@ class Shield:
     def fallback(self) -> Fallback:
         """The fallback policy (read-only)."""
         return self._fallback
+
+    @property
+    def when_none_permitted(self) -> NonePermittedSpec:
+        """What is executed when no action is permitted: ``"least-risky"``, the declared
+        action (an int) or the user's callable (read-only)."""
+        return self._none_permitted.spec
 
     @property
     def features(self) -> FeatureMap | None:
@@ -167,43 +193,10 @@ class Shield:
         """Whether decisions come from a table built at construction."""
         return self._table is not None
 
-    def _build_table(self) -> DecisionTable | None:
-        features = self._features
-        if (features is None or features.n_observations is None
-                or features.n_observations > MAX_PRECOMPUTED_OBSERVATIONS):
-            return None
-        observations = features.all_observations()
-        states = features.transform(observations)
-        n, k = len(observations), self._n_actions
-        try:
-            risk = self._predictor.predict_proba_unchecked(
-                np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
-            risk = np.asarray(risk, dtype=np.float64).reshape(n, k)
-        except Exception:  # a failing predictor is scored live, fail-closed
-            return None
-        if not valid_risk(risk).all():
-            return None  # scored live, where failures are counted per decision
-        return DecisionTable(observations.tolist(), risk, self._threshold, self._fallback)
-
     # ------------------------------------------------------------------ scoring
     def _table_key(self, observation: Any) -> Any:
-        """The table key of an observation: itself, or the scalar of a 0-d or one-element
-        array (which the live path accepts too); raises for anything else."""
-        entries = self._table.entries  # type: ignore[union-attr]
-        try:
-            if observation in entries:
-                return observation
-        except TypeError:  # an unhashable array
-            pass
-        try:
-            array = np.asarray(observation)
-            if array.size == 1 and array.dtype.kind in "biuf" and array.item() in entries:
-                return array.item()
-        except (TypeError, ValueError):
-            pass
-        raise InvalidInputError(
-            f"state == {observation!r}, must be an observation in "
-            f"[0, {self._features.n_observations})")  # type: ignore[union-attr]
+        """The table key of an observation (:meth:`DecisionTable.key`)."""
+        return self._table.key(observation)  # type: ignore[union-attr]
 
     def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
         """Risk (n_actions,) and permitted mask (n_actions,) of one observation."""
@@ -225,12 +218,37 @@ class Shield:
         return self._score(state)[0]
 
     def action_mask(self, state: Any) -> np.ndarray:
-        """Boolean array (n_actions,): the actions permitted in ``state`` (a copy)."""
+        """Boolean array (n_actions,): the actions permitted in ``state`` (a copy).
+
+        All False when nothing is permitted, whatever ``when_none_permitted`` says: the
+        mask tells what is safe, not what would be executed (that is
+        :meth:`none_permitted_mask`, which the wrappers' ``action_masks()`` use then).
+        """
         return self._score(state)[1].copy()
 
     def safe_actions(self, state: Any) -> np.ndarray:
-        """Indices of the permitted actions in ``state``, shape (n_permitted,), int64."""
+        """Indices of the permitted actions in ``state``, shape (n_permitted,), int64
+        (empty when nothing is permitted, as :meth:`action_mask`)."""
         return np.flatnonzero(self._score(state)[1])
+
+    def none_permitted_mask(self, state: Any, risk: np.ndarray,
+                            available: np.ndarray | None = None) -> np.ndarray:
+        """The actions the shield may execute in ``state`` when it permits none, bool
+        (n_actions,) (:meth:`WhenNonePermitted.mask <shieldkit.fallback.WhenNonePermitted.mask>`):
+        what a maskable learner should choose among then.
+
+        Parameters
+        ----------
+        state : observation (passed to a callable rule)
+        risk : ndarray of shape (n_actions,)
+            The state's risks (:meth:`score`).
+        available : ndarray of bool, shape (n_actions,), or None
+            The environment's mask; None: every action.
+        """
+        if available is None:
+            available = np.ones(self._n_actions, dtype=bool)
+        return self._none_permitted.mask(state, np.asarray(risk, dtype=np.float64),
+                                         self._check_mask(available))
 
     def score_batch(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
         """Risk and permitted mask of many encoded states with one predictor call.
@@ -254,10 +272,7 @@ class Shield:
         from the table when precomputed). Returns two arrays of shape (n, n_actions)."""
         if self._table is None:
             return self._scorer.score_batch(self._scorer.encode_batch(observations))
-        rows = [self._table.row(self._table_key(obs)) for obs in observations]
-        k = self._n_actions
-        return (np.array([row.risk for row in rows]).reshape(-1, k),
-                np.array([row.permitted for row in rows]).reshape(-1, k))
+        return self._table.score_rows(observations)
 
     # ------------------------------------------------------------------ deciding
     def decide(self, state: Any, action: int, preferences: Any = None,
@@ -316,6 +331,8 @@ class Shield:
                     if blocked.no_safe:
                         stats.no_safe_action += 1
                     return fixed
+                if blocked.no_safe:  # a callable rule, or a declared action unavailable
+                    return self._replacer.replace_precomputed(blocked, state, preferences)
                 answer = table.choose_fast(action, blocked.candidates, blocked.risk_values,
                                            None)
             elif (preferences.__class__ is np.ndarray
@@ -359,22 +376,8 @@ class Shield:
         preferences, action_mask : as in :meth:`decide`
         """
         self._check_action(action)
-        risk = np.asarray(risk, dtype=np.float64)
-        mask = np.asarray(permitted, dtype=bool)
-        k = self._n_actions
-        if risk.shape != (k,) or mask.shape != (k,):
-            raise InvalidInputError(f"risk and permitted have shapes {risk.shape} and "
-                                    f"{mask.shape}, expected ({k},)")
-        mask = mask & permitted_by_rule(risk, self._threshold)
-        available = None if action_mask is None else self._check_mask(action_mask)
-        if available is not None:
-            mask = mask & available
-        if mask[action]:
-            self._stats.decisions += 1
-            return make_decision(int(action), int(action), risk, mask, False, False)
-        values = risk.tolist() if k <= FEW_ACTIONS else None
-        return self._replacer.replace(state, int(action), risk, mask, preferences, available,
-                                      values)
+        return decide_row(self, self._replacer, state, action, risk, permitted, preferences,
+                          action_mask)
 
     def decide_batch(self, observations: Any, actions: Any, *, preferences: Any = None,
                      action_masks: Any = None, decided: Any = None,
@@ -411,13 +414,7 @@ class Shield:
                                     f"[0, {self._n_actions})")
 
     def _check_mask(self, action_mask: Any) -> np.ndarray:
-        if action_mask.__class__ is np.ndarray and action_mask.shape == (self._n_actions,):
-            return action_mask if action_mask.dtype == np.bool_ else action_mask.astype(bool)
-        mask = np.asarray(action_mask, dtype=bool)
-        if mask.shape != (self._n_actions,):
-            raise InvalidInputError(f"action_mask has shape {mask.shape}, expected "
-                                    f"({self._n_actions},)")
-        return mask
+        return check_mask(action_mask, self._n_actions)
 
     @property
     def stats(self) -> ShieldStats:
@@ -437,8 +434,10 @@ class Shield:
         return stats
 
     def __repr__(self) -> str:
+        rule = self._none_permitted.spec
+        extra = "" if rule == LEAST_RISKY else f", when_none_permitted={rule!r}"
         return (f"Shield({self._predictor!r}, threshold={self._threshold}, "
-                f"fallback={self._fallback!r}, features={self._features!r})")
+                f"fallback={self._fallback!r}, features={self._features!r}{extra})")
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> Path:
@@ -450,13 +449,14 @@ class Shield:
             "features": (None if self._features is None
                          else _config.describe(self._features, what="features")),
             "precompute": self._precompute,
+            "when_none_permitted": self._none_permitted.to_config(),
         }
         return write_archive(path, shield_header, arrays)
 
 
 
-def load_shield(path: str | os.PathLike, fallback: str | Fallback | FallbackCallable | None = None
-                ) -> Shield:
+def load_shield(path: str | os.PathLike, fallback: str | Fallback | FallbackCallable | None = None,
+                *, when_none_permitted: NonePermittedSpec | None = None) -> Shield:
     """Load a shield saved with :meth:`Shield.save`.
 
     Parameters
@@ -464,6 +464,9 @@ def load_shield(path: str | os.PathLike, fallback: str | Fallback | FallbackCall
     path : path-like
     fallback : optional
         Replaces the saved fallback (needed for a user callable, which is not saved).
+    when_none_permitted : optional
+        Replaces the saved rule (needed for a callable, which is not saved). Files saved
+        before the rule existed load with ``"least-risky"``, what they did.
     """
     header, arrays = read_archive(path, kind="shield")
     predictor = EffectPredictor.from_header(header["predictor"], arrays)
@@ -474,8 +477,17 @@ def load_shield(path: str | os.PathLike, fallback: str | Fallback | FallbackCall
     if fallback is None:
         fallback = _config.rebuild(header["fallback"], base=Fallback,  # type: ignore[type-abstract]
                                    what="fallback")
+    if when_none_permitted is None:
+        saved = header.get("when_none_permitted", LEAST_RISKY)
+        try:
+            if isinstance(saved, bool) or not isinstance(saved, str | int):
+                raise InvalidInputError(f"when_none_permitted == {saved!r}")
+            when_none_permitted = WhenNonePermitted(saved, predictor.n_actions_).spec
+        except InvalidInputError as exc:
+            raise PersistenceError(f"{str(path)!r} has a corrupted header: {exc}") from None
     return Shield(predictor, threshold=header["threshold"], fallback=fallback,
-                  features=features, precompute=header.get("precompute", True))
+                  features=features, precompute=header.get("precompute", True),
+                  when_none_permitted=when_none_permitted)
 
 
 def check_n_actions(shield: Shield, n_actions: int) -> None:

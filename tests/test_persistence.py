@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import json
+import warnings
 import zipfile
 
 import numpy as np
@@ -211,10 +213,33 @@ def _saved(tmp_path):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(PersistenceError, match=r"path == '.*nope.npz': no such file"):
+    with pytest.raises(PersistenceError, match=r"path == '.*nope.npz': no such file "
+                                               r"\(expected a file saved by EffectPredictor"):
         load_predictor(tmp_path / "nope.npz")
-    with pytest.raises(PersistenceError, match="no such file"):
-        load_shield(tmp_path)  # a directory
+    with pytest.raises(PersistenceError, match=r"no such file .*Shield\.save"):
+        load_shield(tmp_path / "nope.npz")
+
+
+def test_a_directory_is_named_as_one(tmp_path):
+    with pytest.raises(PersistenceError, match=r"path == '.*' is a directory, expected a "
+                                               r"file saved by Shield\.save"):
+        load_shield(tmp_path)
+    with pytest.raises(PersistenceError, match="is a directory, expected a file saved by "
+                                               r"EffectPredictor\.save"):
+        load_predictor(tmp_path)
+
+
+def _unclosed_files(loads, path):
+    """ResourceWarnings (unclosed files) while each of ``loads`` fails on ``path`` and
+    what it left is collected."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResourceWarning)
+        for load in loads:
+            with pytest.raises(PersistenceError) as excinfo:
+                load(path)
+            del excinfo  # its traceback holds the frames that hold the handles
+        gc.collect()
+    return [str(w.message) for w in caught if issubclass(w.category, ResourceWarning)]
 
 
 @pytest.mark.parametrize("keep", [0, 1, 3, 30, 0.5, 0.9, -1])
@@ -226,6 +251,7 @@ def test_truncated_file(tmp_path, keep):
     with pytest.raises(PersistenceError, match="not a readable shieldkit file "
                                                r"\(truncated or corrupted\?\)"):
         load_predictor(path)
+    assert _unclosed_files([load_predictor, load_shield], path) == []  # np.load's leaked
 
 
 def test_corrupted_data_byte_is_detected(tmp_path):
@@ -265,12 +291,15 @@ def test_every_corrupted_byte_fails_cleanly_or_changes_nothing(tmp_path):
     assert failures > 0.8 * tried
 
 
-def test_other_format_version(tmp_path):
+@pytest.mark.parametrize("version", [FORMAT_VERSION + 1, float(FORMAT_VERSION), True, "1"],
+                         ids=repr)
+def test_other_format_version(tmp_path, version):
+    """Only the int 1 is version 1 (1.0 and True compared equal to it, and loaded)."""
     header, arrays = read_archive(_saved(tmp_path), kind="predictor")
     header = {k: v for k, v in header.items() if k != "arrays"}
-    header["format_version"] = FORMAT_VERSION + 1
+    header["format_version"] = version
     path = write_archive(tmp_path / "v2.npz", header, arrays)
-    with pytest.raises(PersistenceError, match=f"has format_version == {FORMAT_VERSION + 1}; "
+    with pytest.raises(PersistenceError, match=f"has format_version == {version!r}; "
                        f"this shieldkit reads version {FORMAT_VERSION}"):
         load_predictor(path)
 

@@ -18,7 +18,7 @@ from shieldkit import (
     make_fallback,
 )
 from shieldkit.envs import CliffGrid, CliffWalkingModel, GridFeatures
-from shieldkit.errors import InvalidInputError, NotFittedError
+from shieldkit.errors import BackendContractError, InvalidInputError, NotFittedError
 from shieldkit.fallback import least_risky
 from shieldkit.predictors import (
     EffectPredictor,
@@ -341,6 +341,68 @@ def test_raising_predictor_never_permits_and_is_counted(precompute):
     decision = shield.decide(4, 1)
     assert decision.permitted.all() and not decision.overridden
     assert shield.stats.predictor_failures == 2
+
+
+class OffContract(EffectPredictor):
+    """Answers valid probabilities in a form the contract refuses: a Python list, a
+    column (n, 1), strings or objects (in state 5 only, if ``only_state_5``)."""
+
+    def __init__(self, form="list", remember_unsafe=False, only_state_5=False):
+        self.form = form
+        self.remember_unsafe = remember_unsafe
+        self.only_state_5 = only_state_5
+
+    def _fit(self, states, actions, unsafe):
+        pass
+
+    def _predict_proba(self, states, actions):
+        good = np.full(len(states), 0.1)
+        if self.only_state_5 and not np.any(states[:, 0] == 5):
+            return good
+        return {"list": good.tolist(), "column": good[:, None],
+                "object": good.astype(object), "strings": good.astype(str)}[self.form]
+
+
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+@pytest.mark.parametrize("form", ["list", "column", "object", "strings"])
+@pytest.mark.parametrize("remember_unsafe", [False, True], ids=["plain", "known-unsafe"])
+def test_an_answer_predict_proba_refuses_is_a_counted_failure_in_the_shield(
+        form, remember_unsafe, precompute):
+    """The shield applies predict_proba's contract check: a list (which the known-unsafe
+    memory used to turn into an array), a column or a non-number dtype is a failure,
+    counted, and fails closed, in decide, score and score_batch."""
+    cells = np.arange(12, dtype=np.float64)[:, None]
+    predictor = OffContract(form, remember_unsafe).fit(cells, np.arange(12) % 4,
+                                                       np.arange(12) == 5)
+    with pytest.raises(BackendContractError):
+        predictor.predict_proba(cells[:4], np.arange(4))
+    with pytest.raises(BackendContractError):
+        predictor.risk(cells[5])
+    shield = Shield(predictor, features=DiscreteIndex(12), precompute=precompute)
+    assert not shield.is_precomputed  # never a table built from a broken answer
+    for n, state in enumerate((5, 4), start=1):  # 5, 1 is a known-unsafe pair
+        decision = shield.decide(state, 1)
+        assert not decision.permitted.any() and decision.no_safe_action
+        assert np.isnan(decision.risk).all()
+        assert shield.stats.predictor_failures == n
+    risk, permitted = shield.score(4)
+    assert np.isnan(risk).all() and not permitted.any()
+    risk, permitted = shield.score_batch(cells[:3])
+    assert np.isnan(risk).all() and not permitted.any()
+    batch = shield.decide_batch([0, 1], [0, 0])
+    assert batch.no_safe_action.all()
+    assert shield.stats.predictor_failures == 3 + 3 + 2
+
+
+@pytest.mark.parametrize("precompute", [True, False], ids=["precomputed", "live"])
+def test_a_list_in_one_state_fails_that_state_only(precompute):
+    cells = np.arange(12, dtype=np.float64)[:, None]
+    predictor = OffContract("list", only_state_5=True).fit(cells, np.arange(12) % 4,
+                                                            np.zeros(12))
+    shield = Shield(predictor, features=DiscreteIndex(12), precompute=precompute)
+    assert not shield.decide(5, 1).permitted.any()
+    assert shield.decide(4, 1).permitted.all()
+    assert shield.stats.predictor_failures == 1
 
 
 # --------------------------------------------------------------------------- two paths

@@ -56,6 +56,9 @@ LAVA = OBJECT_NAMES.index("lava")
 ACTION_NAMES = ("left", "right", "forward", "pickup", "drop", "toggle", "done")
 N_ACTIONS = len(ACTION_NAMES)
 FORWARD = ACTION_NAMES.index("forward")
+#: Turning left: it never moves the agent, a natural ``Shield(...,
+#: when_none_permitted=LEFT)`` where a learned CA permits nothing (an unseen object).
+LEFT = ACTION_NAMES.index("left")
 #: MiniGrid's default view size (``agent_view_size``).
 VIEW_SIZE = 7
 #: Channels per view cell of :class:`~shieldkit.envs.minigrid.EgocentricView`: object
@@ -102,10 +105,13 @@ class FrontCell(FeatureMap):
     cells are left out on purpose: they decide nothing about the next step, and every
     extra cell multiplies the codes a map can show, so a learned table would meet more
     combinations it never saw. There it fails closed on every action, and a shield that
-    permits nothing executes the least risky action: a tie, so the agent's proposal
-    (measured in docs/minigrid_summary.md: with the side cells, 10-29 % of the places of
-    the larger lava maps show a combination a 200-episode walk in LavaGapS5 never saw;
-    with the front cell alone, none).
+    permits nothing executes the least risky action: a tie, so the agent's proposal,
+    unless the shield declares a safe action, ``Shield(...,
+    when_none_permitted=ACTION_NAMES.index("left"))``: turning never moves the agent
+    (``examples/minigrid_door.py``, in front of a door). Measured in
+    docs/minigrid_summary.md: with the side cells, 10-29 % of the places of the larger
+    lava maps show a combination a 200-episode walk in LavaGapS5 never saw; with the
+    front cell alone, none.
 
     Parameters
     ----------

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import difflib
 import hashlib
 import json
 import numbers
@@ -27,6 +28,7 @@ from shieldkit._io import atomic_write
 from shieldkit._seeding import derive_seeds
 from shieldkit._validation import check_int
 from shieldkit.agents.tabular import AgentConfig
+from shieldkit.envs import ENV_IDS  # importing it registers shieldkit's ids
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.comparison import BASELINE, Comparison
 from shieldkit.evaluation.episodes import METRICS, train_agent
@@ -37,9 +39,28 @@ from shieldkit.shield import Shield
 ShieldSpec = Shield | Callable[[int], Shield] | None
 
 
+def check_env_id(env_id: str) -> str:
+    """``env_id`` if Gymnasium has it registered, else raise
+    :class:`~shieldkit.errors.InvalidInputError` naming it, with the registered ids that
+    come closest and shieldkit's own (instead of Gymnasium's ``NameNotFound``,
+    ``NamespaceNotFound``, ``VersionNotFound`` or ``DeprecatedEnv``, before any run)."""
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as exc:
+        ids = sorted(gym.registry)
+        close = difflib.get_close_matches(env_id, ids, n=3, cutoff=0.6)
+        hint = (" (MiniGrid's ids are registered by importing minigrid: pip install "
+                "'shieldkit[minigrid]')" if env_id.lower().startswith("minigrid") else "")
+        raise InvalidInputError(
+            f"env == {env_id!r} is not a registered Gymnasium id ({type(exc).__name__}: "
+            f"{exc}){hint}; closest registered: {close or 'none'}; shieldkit registers "
+            f"{list(ENV_IDS)}") from None
+    return env_id
+
+
 def _make_env(env: Any) -> gym.Env:
     if isinstance(env, str):
-        return gym.make(env)
+        return gym.make(check_env_id(env))
     if isinstance(env, gym.Env):
         return copy.deepcopy(env)
     if callable(env):
@@ -158,13 +179,16 @@ def compare(env: Any, shields: Mapping[str, ShieldSpec], *, seeds: int | list[in
     Raises
     ------
     InvalidInputError
-        Both ``episodes`` and ``steps``, a ``learner`` that is not a
+        An ``env`` id that Gymnasium does not know (with the closest registered ids),
+        both ``episodes`` and ``steps``, a ``learner`` that is not a
         :class:`~shieldkit.evaluation.learner.Learner`, ``agent``/``state_index``/
         ``n_states`` with a ``learner``, or another invalid argument.
     """
     from joblib import Parallel, delayed, parallel_backend
     from tqdm.auto import tqdm
 
+    if isinstance(env, str):
+        check_env_id(env)  # before any run, in this process
     if learner is not None and not isinstance(learner, Learner):
         raise InvalidInputError(f"learner == {learner!r}, must be a shieldkit Learner (for "
                                 f"example shieldkit.learners.make_learner('dqn')) or None")

@@ -13,8 +13,18 @@ extra columns are sinks that end the analysis:
 
 So "reaching the unsafe set" is "reaching FAIL", and every safety question below is a
 reachability question on this matrix. Builders: :meth:`FiniteMDP.from_arrays`,
-:meth:`FiniteMDP.from_gymnasium`, :meth:`FiniteMDP.from_cliff_grid`; collected
-transitions give counts instead (:class:`shieldkit.formal.learned.TransitionCounts`).
+:meth:`FiniteMDP.from_outcomes`, :meth:`FiniteMDP.from_gymnasium`,
+:meth:`FiniteMDP.from_cliff_grid`; collected transitions give counts instead
+(:class:`shieldkit.formal.learned.TransitionCounts`).
+
+**Sets of states** (``unsafe_states``, ``terminal_states``) are given explicitly in one of
+two forms: a bool mask of shape (n_states,) (a numpy array of dtype bool, or a list of
+Python bools), or integer state indices in ``[0, n_states)``, each at most once. An
+integer array is always read as indices, never as a 0/1 mask: ``[1, 0, 0, 1]`` repeats
+index 0 and is rejected, with a hint to pass ``np.asarray(mask, dtype=bool)``. Floats,
+repeats, out-of-range indices and mixed bools and ints are rejected too. Every bad input
+of every builder raises :class:`~shieldkit.errors.InvalidInputError` naming the
+argument, the value and what was expected.
 """
 
 from __future__ import annotations
@@ -28,6 +38,15 @@ import scipy.sparse as sp
 
 from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError
+from shieldkit.formal._inputs import (
+    as_array,
+    bool_array,
+    mixes_bools,
+    number_array,
+    outcomes_of,
+    shown,
+    state_set,
+)
 
 #: ``unsafe(state, action, next_state, reward) -> bool``: whether one outcome is unsafe.
 OutcomePredicate = Callable[[int, int, int, float], bool]
@@ -81,8 +100,9 @@ class FiniteMDP:
             if len(bad):
                 raise InvalidInputError(f"transitions holds {matrix.data[bad[0]]!r}, expected "
                                         f"finite probabilities >= 0")
-        unsafe = np.asarray(self.unsafe_states, dtype=bool)
-        if unsafe.shape == (n,) and unsafe.any():
+        unsafe = state_set(self.unsafe_states, n, "unsafe_states")
+        available = bool_array(self.available, (n, k), "available")
+        if unsafe.any():
             # Entering an unsafe state is failure: its column's mass goes to FAIL.
             coo = matrix.tocoo()
             cols = coo.col.copy()
@@ -100,11 +120,6 @@ class FiniteMDP:
             s, a = divmod(int(bad[0]), k)
             raise InvalidInputError(f"the outcome probabilities of state {s}, action {a} sum "
                                     f"to {sums[bad[0]]!r}, expected 1")
-        available = np.asarray(self.available, dtype=bool)
-        if available.shape != (n, k) or unsafe.shape != (n,):
-            raise InvalidInputError(f"available and unsafe_states have shapes "
-                                    f"{available.shape} and {unsafe.shape}, expected ({n}, "
-                                    f"{k}) and ({n},)")
         available = available & ~empty.reshape(n, k)
         stuck = np.flatnonzero(~available.any(axis=1))
         if len(stuck):
@@ -113,8 +128,13 @@ class FiniteMDP:
                 f"terminal state a self-loop or route its outcomes to DONE")
         initial = self.initial
         if initial is not None:
-            initial = np.asarray(initial, dtype=np.float64)
-            if initial.shape != (n,) or initial.min() < 0 or abs(initial.sum() - 1) > 1e-9:
+            initial = as_array(initial, "initial")
+            if initial.dtype.kind not in "iuf" or mixes_bools(self.initial):
+                raise InvalidInputError(f"initial == {shown(self.initial)} (dtype "
+                                        f"{initial.dtype}), expected {n} probabilities")
+            initial = initial.astype(np.float64)
+            if (initial.shape != (n,) or not np.isfinite(initial).all() or initial.min() < 0
+                    or abs(initial.sum() - 1) > 1e-9):
                 raise InvalidInputError(
                     f"initial == {initial.tolist()!r}, expected a distribution over the {n} "
                     f"states (shape ({n},), entries >= 0 summing to 1)")
@@ -176,26 +196,49 @@ class FiniteMDP:
                       initial: Any = None) -> FiniteMDP:
         """From outcome triples: ``rows[i] = s * n_actions + a``, ``cols[i]`` a state, or
         ``n_states`` (FAIL) or ``n_states + 1`` (DONE), ``probs[i]`` its probability.
-        Outcomes into an unsafe state are routed to FAIL. Repeated triples add up."""
+        Outcomes into an unsafe state are routed to FAIL. Repeated triples add up.
+
+        Parameters
+        ----------
+        n_states, n_actions : int >= 1
+        rows : array-like of int of shape (m,), in [0, n_states * n_actions)
+        cols : array-like of int of shape (m,), in [0, n_states + 1]
+        probs : array-like of float of shape (m,), finite and >= 0
+        unsafe_states : bool mask of shape (n_states,) or int state indices, optional
+            See the module docstring: an int array is always indices.
+        available : array-like of bool of shape (n_states, n_actions), optional
+        initial : array-like of shape (n_states,), optional
+            A distribution.
+        """
         n, k = check_int(n_states, "n_states", min_value=1), check_int(
             n_actions, "n_actions", min_value=1)
-        rows = np.asarray(rows, dtype=np.int64)
-        cols = np.asarray(cols, dtype=np.int64)
-        probs = np.asarray(probs, dtype=np.float64)
-        unsafe = (np.zeros(n, dtype=bool) if unsafe_states is None
-                  else np.asarray(unsafe_states, dtype=bool))
-        if unsafe.shape != (n,):
-            raise InvalidInputError(f"unsafe_states has shape {unsafe.shape}, expected ({n},)")
+        rows = number_array(rows, "rows", "iu", "integer rows s * n_actions + a")
+        cols = number_array(cols, "cols", "iu", "integer outcome columns")
+        probs = number_array(probs, "probs", "iuf", "probabilities").astype(np.float64)
+        if not len(rows) == len(cols) == len(probs):
+            raise InvalidInputError(f"rows, cols and probs have lengths {len(rows)}, "
+                                    f"{len(cols)} and {len(probs)}, expected one length")
+        unsafe = state_set(unsafe_states, n, "unsafe_states")
+        if len(rows) and (rows.min() < 0 or rows.max() >= n * k):
+            bad = int(rows[(rows < 0) | (rows >= n * k)][0])
+            raise InvalidInputError(f"rows contains {bad}, expected rows s * n_actions + a "
+                                    f"in [0, {n * k}) ({n} states x {k} actions)")
         if len(cols) and (cols.min() < 0 or cols.max() > n + 1):
             bad = int(cols[(cols < 0) | (cols > n + 1)][0])
             raise InvalidInputError(f"cols contains {bad}, expected outcome columns in "
                                     f"[0, {n + 1}] (states, then FAIL {n}, then DONE {n + 1})")
+        if not (np.isfinite(probs) & (probs >= 0)).all():
+            value = float(probs[~(np.isfinite(probs) & (probs >= 0))][0])
+            raise InvalidInputError(f"probs contains {value!r}, expected finite probabilities "
+                                    f">= 0")
+        rows, cols = rows.astype(np.int64), cols.astype(np.int64)
         into_unsafe = np.zeros(len(cols), dtype=bool)
         states = cols < n
         into_unsafe[states] = unsafe[cols[states]]
         cols = np.where(into_unsafe, n, cols)
         matrix = sp.csr_matrix((probs, (rows, cols)), shape=(n * k, n + 2))
-        available = np.ones((n, k), dtype=bool) if available is None else available
+        available = (np.ones((n, k), dtype=bool) if available is None
+                     else bool_array(available, (n, k), "available"))
         return cls(n, k, matrix, available, unsafe, initial)
 
     @classmethod
@@ -209,11 +252,12 @@ class FiniteMDP:
         transitions : array-like of shape (n_states, n_actions, n_states), or a scipy
             sparse matrix of shape (n_states * n_actions, n_states)
             P(s' | s, a).
-        unsafe_states : array-like of bool, shape (n_states,), optional
-            Entering one of these is failure.
+        unsafe_states : bool mask of shape (n_states,) or int state indices, optional
+            Entering one of these is failure (an int array is always indices).
         unsafe_transitions : array-like of bool of the shape of ``transitions``, optional
-            Outcomes that are unsafe themselves (a fall that returns to the start).
-        terminal_states : array-like of bool, shape (n_states,), optional
+            Outcomes that are unsafe themselves (a fall that returns to the start); for
+            sparse transitions a sparse or dense bool matrix of their shape.
+        terminal_states : bool mask of shape (n_states,) or int state indices, optional
             Entering one of these (if not unsafe) ends the episode safely.
         available, initial : optional
             See the class attributes.
@@ -221,49 +265,57 @@ class FiniteMDP:
         if sp.issparse(transitions):
             matrix = sp.coo_matrix(transitions)
             n = matrix.shape[1]
-            if matrix.shape[0] % n:
+            if n == 0 or matrix.shape[0] == 0 or matrix.shape[0] % n:
                 raise InvalidInputError(f"sparse transitions have shape {matrix.shape}, "
                                         f"expected (n_states * n_actions, n_states)")
             k = matrix.shape[0] // n
             rows, cols, probs = matrix.row, matrix.col, matrix.data
             flags = None
             if unsafe_transitions is not None:
-                flag_matrix = sp.csr_matrix(unsafe_transitions, dtype=bool)
+                given = (unsafe_transitions if sp.issparse(unsafe_transitions)
+                         else bool_array(unsafe_transitions, matrix.shape,
+                                         "unsafe_transitions"))
+                if given.dtype != np.bool_:
+                    raise InvalidInputError(f"unsafe_transitions has dtype {given.dtype}, "
+                                            f"expected bool")
+                flag_matrix = sp.csr_matrix(given, dtype=bool)
                 if flag_matrix.shape != matrix.shape:
                     raise InvalidInputError(f"unsafe_transitions has shape "
                                             f"{flag_matrix.shape}, expected {matrix.shape} "
                                             f"(that of transitions)")
                 flags = np.asarray(flag_matrix[rows, cols]).ravel()
         else:
-            dense = np.asarray(transitions, dtype=np.float64)
-            if dense.ndim != 3 or dense.shape[0] != dense.shape[2]:
+            dense = as_array(transitions, "transitions")
+            if dense.dtype.kind not in "iuf":
+                raise InvalidInputError(f"transitions has dtype {dense.dtype}, expected "
+                                        f"probabilities (float)")
+            dense = dense.astype(np.float64)
+            if (dense.ndim != 3 or dense.shape[0] != dense.shape[2] or dense.shape[0] == 0
+                    or dense.shape[1] == 0):
                 raise InvalidInputError(f"transitions has shape {dense.shape}, expected "
-                                        f"(n_states, n_actions, n_states)")
+                                        f"(n_states, n_actions, n_states), both >= 1")
             n, k = dense.shape[0], dense.shape[1]
             s, a, s2 = np.nonzero(dense)
             rows, cols, probs = s * k + a, s2, dense[s, a, s2]
             flags = None
             if unsafe_transitions is not None:
-                flag_array = np.asarray(unsafe_transitions, dtype=bool)
-                if flag_array.shape != dense.shape:
-                    raise InvalidInputError(f"unsafe_transitions has shape {flag_array.shape}, "
-                                            f"expected {dense.shape} (that of transitions)")
+                flag_array = bool_array(unsafe_transitions, dense.shape, "unsafe_transitions")
                 flags = flag_array[s, a, s2]
+        invalid = ~(np.isfinite(probs) & (probs >= 0))
+        if invalid.any():
+            raise InvalidInputError(f"transitions holds {float(probs[invalid][0])!r}, expected "
+                                    f"finite probabilities >= 0")
+        unsafe = state_set(unsafe_states, n, "unsafe_states")
         cols = np.asarray(cols, dtype=np.int64)
         if flags is not None:
             cols = np.where(flags, n, cols)
         if terminal_states is not None:
-            terminal = np.asarray(terminal_states, dtype=bool)
-            if terminal.shape != (n,):
-                raise InvalidInputError(f"terminal_states has shape {terminal.shape}, "
-                                        f"expected ({n},)")
-            unsafe = (np.zeros(n, dtype=bool) if unsafe_states is None
-                      else np.asarray(unsafe_states, dtype=bool))
+            terminal = state_set(terminal_states, n, "terminal_states")
             to_state = cols < n
             ends = np.zeros(len(cols), dtype=bool)
             ends[to_state] = terminal[cols[to_state]] & ~unsafe[cols[to_state]]
             cols = np.where(ends, n + 1, cols)
-        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_states,
+        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe,
                                  available=available, initial=initial)
 
     @classmethod
@@ -291,38 +343,41 @@ class FiniteMDP:
         if table is None:
             raise InvalidInputError(f"env == {env!r} has no transition table "
                                     f"(env.unwrapped.P): expected a toy-text environment")
-        n = len(table)
-        k = len(table[0])
         if unsafe is not None and not callable(unsafe):
             raise InvalidInputError(f"unsafe == {unsafe!r}, must be a callable "
                                     f"(state, action, next_state, reward) -> bool")
-        unsafe_set = (np.zeros(n, dtype=bool) if unsafe_states is None
-                      else np.asarray(unsafe_states, dtype=bool))
-        if unsafe_set.shape != (n,):
-            raise InvalidInputError(f"unsafe_states has shape {unsafe_set.shape}, expected "
-                                    f"({n},)")
+        try:
+            n = len(table)
+            k = len(table[0]) if n else 0
+        except (TypeError, KeyError, IndexError):
+            n = k = 0
+        if n == 0 or k == 0:
+            raise InvalidInputError(f"env.unwrapped.P == {shown(table)}, expected a table "
+                                    f"P[state][action] = [(prob, next_state, reward, "
+                                    f"terminated), ...] with at least one state and action")
+        unsafe_set = state_set(unsafe_states, n, "unsafe_states")
         rows, cols, probs = [], [], []
         for s in range(n):
             actions = table[s]
             if len(actions) != k:
                 raise InvalidInputError(f"P[{s}] has {len(actions)} actions, P[0] has {k}")
             for a in range(k):
-                for prob, s2, reward, terminated in actions[a]:
-                    if ((unsafe is not None and unsafe(s, a, int(s2), float(reward)))
-                            or unsafe_set[int(s2)]):  # entering an unsafe state: failure
+                for prob, s2, reward, terminated in outcomes_of(table, s, a, n):
+                    if ((unsafe is not None and unsafe(s, a, s2, reward))
+                            or unsafe_set[s2]):  # entering an unsafe state: failure
                         col = n
                     elif terminated:
                         col = n + 1
                     else:
-                        col = int(s2)
+                        col = s2
                     rows.append(s * k + a)
                     cols.append(col)
-                    probs.append(float(prob))
+                    probs.append(prob)
         initial = getattr(base, "initial_state_distrib", None)
         if initial is not None:
             initial = np.asarray(initial, dtype=np.float64)
             initial = initial / initial.sum()
-        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_states,
+        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_set,
                                  initial=initial)
 
     @classmethod
@@ -330,6 +385,11 @@ class FiniteMDP:
         """From shieldkit's :class:`~shieldkit.envs.CliffGrid` (deterministic): a fall is
         an unsafe transition, the goal ends the episode, off-grid moves of a ``"blocked"``
         grid are unavailable (executed anyway, they stay)."""
+        from shieldkit.envs.cliff_walking import CliffGrid
+
+        if not isinstance(grid, CliffGrid):
+            raise InvalidInputError(f"grid == {shown(grid)}, must be a "
+                                    f"shieldkit.envs.CliffGrid (for example CliffGrid(12, 4))")
         n, k = grid.n_cells, 4
         cols = np.where(grid.unsafe, n, np.where(grid.terminal, n + 1, grid.next_cell))
         rows = np.arange(n * k)

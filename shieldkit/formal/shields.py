@@ -31,7 +31,7 @@ from shieldkit._decision_table import make_decision
 from shieldkit._validation import check_probability
 from shieldkit.decision import Decision
 from shieldkit.errors import InvalidInputError
-from shieldkit.fallback import Fallback
+from shieldkit.fallback import LEAST_RISKY, Fallback, NonePermittedSpec
 from shieldkit.formal.analysis import TOLERANCE
 from shieldkit.formal.mdp import FiniteMDP
 from shieldkit.formal.predictors import (
@@ -43,27 +43,34 @@ from shieldkit.shield import Shield
 
 
 def delta_shield(mdp: FiniteMDP, delta: float, horizon: int | None = None, *,
-                 fallback: str | Fallback = "best", tol: float = TOLERANCE) -> Shield:
+                 fallback: str | Fallback = "best", tol: float = TOLERANCE,
+                 when_none_permitted: NonePermittedSpec = LEAST_RISKY) -> Shield:
     """Permit ``a`` in ``s`` iff its least failure probability within ``horizon`` steps
-    is at most ``delta`` (absolute probabilistic shield; per step)."""
+    is at most ``delta`` (absolute probabilistic shield; per step).
+    ``when_none_permitted``: as for :class:`~shieldkit.Shield`."""
     delta = check_probability(delta, "delta")
     return Shield(MDPRiskPredictor(mdp, horizon, tol).fit(), threshold=delta,
-                  fallback=fallback)
+                  fallback=fallback, when_none_permitted=when_none_permitted)
 
 
 def relative_shield(mdp: FiniteMDP, lam: float, horizon: int | None = None, *,
-                    fallback: str | Fallback = "best", tol: float = TOLERANCE) -> Shield:
+                    fallback: str | Fallback = "best", tol: float = TOLERANCE,
+                    when_none_permitted: NonePermittedSpec = LEAST_RISKY) -> Shield:
     """Permit ``a`` in ``s`` iff ``P(safe | s, a) >= lam * max_a' P(safe | s, a')`` within
-    ``horizon`` steps (Jansen et al.'s relative lambda-shield; per step)."""
+    ``horizon`` steps (Jansen et al.'s relative lambda-shield; per step).
+    ``when_none_permitted``: as for :class:`~shieldkit.Shield`."""
     lam = check_probability(lam, "lam")
     return Shield(RelativeRiskPredictor(mdp, horizon, tol).fit(), threshold=1.0 - lam,
-                  fallback=fallback)
+                  fallback=fallback, when_none_permitted=when_none_permitted)
 
 
-def winning_region_shield(mdp: FiniteMDP, *, fallback: str | Fallback = "best") -> Shield:
+def winning_region_shield(mdp: FiniteMDP, *, fallback: str | Fallback = "best",
+                          when_none_permitted: NonePermittedSpec = LEAST_RISKY) -> Shield:
     """Permit exactly the actions that keep the agent in the winning region (sure
-    safety for ever from a winning state; nothing is permitted outside it)."""
-    return Shield(WinningRegionPredictor(mdp).fit(), threshold=0.5, fallback=fallback)
+    safety for ever from a winning state; nothing is permitted outside it, where
+    ``when_none_permitted`` chooses, as for :class:`~shieldkit.Shield`)."""
+    return Shield(WinningRegionPredictor(mdp).fit(), threshold=0.5, fallback=fallback,
+                  when_none_permitted=when_none_permitted)
 
 
 class RiskBudgetShield(Shield):
@@ -92,11 +99,18 @@ class RiskBudgetShield(Shield):
     delta : float in [0, 1]
         The episode's failure budget.
     fallback : str or Fallback, default "best"
+    when_none_permitted : "least-risky", int or callable, default "least-risky"
+        As for :class:`~shieldkit.Shield` (nothing fits only when an environment mask
+        removes every action that does).
 
     Attributes
     ----------
     budget : float or None
-        The remaining budget (None before the first episode).
+        The remaining budget (None before the first episode), as charged at the last
+        :meth:`decide`: the executed action's bound is charged when the next step is
+        decided, in the state it led to (:meth:`budget_at` tells the budget there
+        without charging; :meth:`score`, :meth:`action_mask` and the other queries never
+        charge).
     episode_bound : float or None
         The bound in force for the current episode: ``max(delta, v(s_0))``.
     """
@@ -104,14 +118,15 @@ class RiskBudgetShield(Shield):
     episodic = True
 
     def __init__(self, mdp: Any, delta: float, *, fallback: str | Fallback = "best",
-                 tol: float = TOLERANCE):
+                 tol: float = TOLERANCE, when_none_permitted: NonePermittedSpec = LEAST_RISKY):
         predictor = (MDPRiskPredictor(mdp, None, tol) if isinstance(mdp, FiniteMDP)
                      else mdp).fit()
         if getattr(predictor, "horizon", None) is not None:
             raise InvalidInputError("a risk budget needs the unbounded analysis "
                                     "(horizon=None): a step's risk must cover the rest "
                                     "of the episode")
-        super().__init__(predictor, threshold=1.0, fallback=fallback, precompute=False)
+        super().__init__(predictor, threshold=1.0, fallback=fallback, precompute=False,
+                         when_none_permitted=when_none_permitted)
         self.delta = check_probability(delta, "delta")
         self._q = predictor.risk_table_
         self._v = predictor.state_risk_
@@ -139,8 +154,19 @@ class RiskBudgetShield(Shield):
         self.episode_bound = self.budget = max(self.delta, self._v_list[s])
         self._pending = None
 
+    def _next_budget(self, s: int) -> tuple[float, bool]:
+        """The budget in ``s`` after the pending step into ``s`` (if any), and whether
+        that step overdrew; changes nothing."""
+        budget = self._require_budget()
+        if self._pending is None:
+            return budget, False
+        prev, action = self._pending
+        slack = budget - self._q_rows[prev][action]
+        return min(1.0, self._v_list[s] + max(slack, 0.0)), slack < 0.0
+
     def _budget_at(self, s: int) -> float:
-        """The budget in ``s``: after the pending step into ``s``, if any."""
+        """The budget in ``s``, charging the pending step into ``s`` (decisions only):
+        :meth:`_next_budget`'s update, inlined (this runs at every step)."""
         budget = self._require_budget()
         if self._pending is not None:
             prev, action = self._pending
@@ -152,6 +178,25 @@ class RiskBudgetShield(Shield):
             self.budget = budget = min(1.0, self._v_list[s] + slack)
         return budget
 
+    def budget_at(self, observation: Any) -> float:
+        """The budget :meth:`decide` would use in ``observation``.
+
+        Pure: the last decided step's charge ``min(1, v(s') + b - q(s, a))`` is computed
+        for ``s' = observation`` but applied only by the next :meth:`decide`, as
+        :meth:`score`, :meth:`risk`, :meth:`action_mask`, :meth:`safe_actions` and
+        :meth:`score_observations` apply nothing either.
+
+        Parameters
+        ----------
+        observation : int or observation
+            A state index (or an observation the feature map turns into one).
+
+        Returns
+        -------
+        float in [0, 1]
+        """
+        return self._next_budget(self._index(observation))[0]
+
     def _mask(self, s: int, budget: float) -> np.ndarray:
         """The actions of ``s`` that fit ``budget`` (read-only, shared between equal masks)."""
         return self._scorer.mask_of([q <= budget and ok for q, ok in
@@ -159,8 +204,10 @@ class RiskBudgetShield(Shield):
                                          strict=True)])
 
     def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Risk bounds and the actions that fit the budget :meth:`decide` would use
+        (:meth:`budget_at`); charges nothing."""
         s = self._index(observation)
-        return self._q[s], self._mask(s, self._budget_at(s))
+        return self._q[s], self._mask(s, self._next_budget(s)[0])
 
     def decide(self, state: Any, action: int, preferences: Any = None,
                action_mask: Any = None) -> Decision:
@@ -194,12 +241,13 @@ class RiskBudgetShield(Shield):
         return self.decide(state, action, preferences, mask)
 
     def score_observations(self, observations: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Risk bounds and the actions that fit the budget in force, for each observation
-        (a pending step's charge waits for the next :meth:`decide`)."""
-        budget = self._require_budget()
+        """Risk bounds and the actions that fit the budget :meth:`decide` would use in
+        each observation (:meth:`budget_at`, as :meth:`score`); charges nothing."""
+        self._require_budget()
         index = [self._index(obs) for obs in observations]
+        budgets = np.array([self._next_budget(s)[0] for s in index], dtype=np.float64)
         risk = self._q[index].reshape(-1, self._n_actions)
-        return risk, (risk <= budget) & self._available[index].reshape(risk.shape)
+        return risk, (risk <= budgets[:, None]) & self._available[index].reshape(risk.shape)
 
     def score_batch(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`score_observations` of encoded states (one state index per row)."""

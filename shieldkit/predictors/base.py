@@ -8,6 +8,14 @@ named in the error. What lives elsewhere: the known-unsafe memory
 (:mod:`shieldkit.predictors.known_unsafe`) and saving as data
 (:mod:`shieldkit.predictors.serialization`).
 
+**The output contract**, checked by :meth:`EffectPredictor.predict_proba`,
+:meth:`EffectPredictor.risk` and the shield's own scoring alike
+(:func:`output_problem`): a numpy array of exactly the expected shape, of a real-number
+dtype (float, int or bool; converted to float64), every value in [0, 1] (so finite). A
+Python list, a column of shape (n, 1) or a NaN breaks it: ``predict_proba`` raises
+:class:`~shieldkit.errors.BackendContractError`, a shield counts a predictor failure and
+permits nothing there (fail closed).
+
 Parameters follow scikit-learn's protocol (``get_params(deep)``, ``set_params``), so
 ``sklearn.base.clone`` and parameter grids work without importing scikit-learn here.
 """
@@ -34,8 +42,25 @@ from shieldkit.predictors import serialization
 from shieldkit.predictors.known_unsafe import KnownUnsafePairs
 
 
+def output_problem(proba: object, shape: tuple[int, ...]) -> str | None:
+    """What breaks the output contract in ``proba`` before its values are read: None if
+    it is a numpy array of exactly ``shape`` with a real-number dtype (bool, int, float),
+    else a description. The values (in [0, 1]) are checked by the caller."""
+    if not isinstance(proba, np.ndarray):
+        return (f"returned a {type(proba).__name__}, expected a numpy array of shape "
+                f"{shape}")
+    if proba.shape != shape:
+        return f"returned probabilities of shape {proba.shape}, expected {shape}"
+    if proba.dtype.kind not in "biuf":
+        return f"returned probabilities of dtype {proba.dtype}, expected float64"
+    return None
+
+
 class EffectPredictor(ABC):
     """Predicts the probability that taking ``action`` in ``state`` is unsafe.
+
+    A backend implements the hooks ``_fit`` and ``_predict_proba`` (not ``fit`` and
+    ``predict_proba``: those validate the input and the output and call the hooks).
 
     States are feature vectors: arrays of shape (n_samples, n_features), float64; actions
     are integers in ``[0, n_actions)``. Follows scikit-learn's conventions: ``__init__``
@@ -66,6 +91,23 @@ class EffectPredictor(ABC):
     n_features_in_: int
     n_actions_: int
     known_unsafe_: KnownUnsafePairs | None = None
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Self:
+        # ABC's own refusal names the missing hooks; this one also says that the public
+        # fit/predict_proba are not the ones to write (a common first attempt).
+        missing = sorted(getattr(cls, "__abstractmethods__", ()))
+        if missing:
+            public = [name.lstrip("_") for name in missing
+                      if any(name.lstrip("_") in vars(base) for base in cls.__mro__
+                             if base is not EffectPredictor and base is not object)]
+            hint = (f"; {cls.__name__} defines {' and '.join(public)}, which the base "
+                    f"class provides: rename {'them' if len(public) > 1 else 'it'} "
+                    f"{' and '.join('_' + name for name in public)}" if public else "")
+            raise TypeError(
+                f"Can't instantiate abstract class {cls.__name__}: implement "
+                f"{' and '.join(missing)} (hooks on validated arrays; the public fit and "
+                f"predict_proba validate input and output and call them){hint}")
+        return super().__new__(cls)
 
     # ----------------------------------------------------------------- backend hooks
     @abstractmethod
@@ -175,7 +217,8 @@ class EffectPredictor(ABC):
         known = self.known_unsafe_
         if known is not None:
             mask = known.mask(state)
-            if mask is not None:
+            # An answer that breaks the contract is left as it is, for the check to fail.
+            if mask is not None and output_problem(risk, mask.shape) is None:
                 risk = np.where(mask, 1.0, risk)
         return risk
 
@@ -184,7 +227,8 @@ class EffectPredictor(ABC):
         with the known-unsafe pairs applied)."""
         proba = self._predict_proba(states, actions)
         known = self.known_unsafe_
-        if known is not None and len(known):
+        if (known is not None and len(known)
+                and output_problem(proba, (len(states),)) is None):  # else left to fail
             proba = np.where(known.contains(states, actions), 1.0, proba)
         return proba
 
@@ -205,10 +249,10 @@ class EffectPredictor(ABC):
 
     def _check_output(self, proba: object, shape: tuple[int, ...]) -> np.ndarray:
         name = type(self).__name__
-        if not isinstance(proba, np.ndarray) or proba.shape != shape:
-            got = proba.shape if isinstance(proba, np.ndarray) else type(proba).__name__
-            raise BackendContractError(
-                f"backend {name} returned probabilities of shape {got}, expected {shape}")
+        problem = output_problem(proba, shape)
+        if problem is not None:
+            raise BackendContractError(f"backend {name} {problem}")
+        assert isinstance(proba, np.ndarray)  # for mypy: output_problem checked it
         proba = proba.astype(np.float64, copy=False)
         ok = (proba >= 0.0) & (proba <= 1.0)  # False for NaN too
         if not ok.all():

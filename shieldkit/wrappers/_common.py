@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 from gymnasium import spaces
 
 from shieldkit.errors import InvalidInputError
@@ -40,10 +39,11 @@ def check_callable(value: Any, name: str, signature: str) -> Any:
     return value
 
 
-def fallback_mask(risk: np.ndarray, available: np.ndarray) -> np.ndarray:
-    """The least risky available actions (all of them when no risk is known): what the
-    shield executes when it permits nothing, so a maskable learner always has a choice."""
-    known = available & ~np.isnan(risk)
-    if not known.any():
-        return available.copy()
-    return known & (risk == risk[known].min())
+def observation_row(observations: Any, i: int) -> Any:
+    """Sub-environment ``i``'s observation in a vector env's batch (a dict observation:
+    each entry's row)."""
+    if isinstance(observations, dict):
+        return {key: observation_row(value, i) for key, value in observations.items()}
+    if isinstance(observations, tuple):
+        return tuple(observation_row(value, i) for value in observations)
+    return observations[i]

@@ -22,7 +22,6 @@ from shieldkit.wrappers._common import (
     UnsafePredicate,
     check_callable,
     check_shield,
-    fallback_mask,
 )
 
 
@@ -81,8 +80,8 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     - ``info["shield"]``: a dict with ``proposed`` (int), ``executed`` (int), ``risk``
       (array (n_actions,), the predicted P(unsafe) of every action in the observation
       the decision was made in), ``intervened`` (bool, ``executed != proposed``) and
-      ``no_safe_action`` (bool: nothing was permitted, the least risky action was
-      executed).
+      ``no_safe_action`` (bool: nothing was permitted; the shield's
+      ``when_none_permitted`` rule chose the executed action).
     - ``info["cost"]``: kept when the environment reports it; otherwise ``1.0`` if the
       step was unsafe (from ``info["unsafe"]`` if present, else the ``unsafe``
       predicate), else ``0.0``. Without either source nothing marks a step unsafe and
@@ -197,9 +196,10 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Boolean array (n_actions,): the actions the shield permits in the current
         observation (and the environment makes available); a new array on every call.
 
-        When the shield permits nothing, the mask holds the least risky available
-        action(s): what the shield would execute anyway, so that a maskable learner
-        always has an action to choose.
+        When the shield permits nothing, the mask holds what the shield would execute
+        then (:meth:`Shield.none_permitted_mask`: the least risky available action(s) by
+        default, or the action declared by ``when_none_permitted``), so that a maskable
+        learner always has an action to choose.
         """
         if self._needs_reset:
             raise gym.error.ResetNeeded("Cannot call ShieldWrapper.action_masks before reset()")
@@ -216,8 +216,8 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not permitted.any():
             if available is None:
                 available = np.ones(self.shield.n_actions, dtype=bool)
-            permitted = fallback_mask(self.shield.risk(obs) if risk is None else risk,
-                                      available)
+            permitted = self.shield.none_permitted_mask(
+                obs, self.shield.risk(obs) if risk is None else risk, available)
         return permitted
 
     @property

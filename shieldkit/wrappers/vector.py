@@ -16,7 +16,7 @@ from shieldkit.wrappers._common import (
     UnsafePredicate,
     check_callable,
     check_shield,
-    fallback_mask,
+    observation_row,
 )
 
 
@@ -243,9 +243,10 @@ class VectorShieldWrapper(VectorWrapper):
         """Boolean array (num_envs, n_actions): the actions the shield permits in each
         sub-environment's current observation (a new array on every call).
 
-        Rows where nothing is permitted hold the least risky available action(s), as in
-        :meth:`ShieldWrapper.action_masks`; rows about to autoreset (``NEXT_STEP``, their
-        action is ignored) permit every action.
+        Rows where nothing is permitted hold what the shield would execute there
+        (:meth:`Shield.none_permitted_mask`), as in :meth:`ShieldWrapper.action_masks`;
+        rows about to autoreset (``NEXT_STEP``, their action is ignored) permit every
+        action.
         """
         if self._needs_reset:
             raise gym.error.ResetNeeded(
@@ -254,6 +255,7 @@ class VectorShieldWrapper(VectorWrapper):
         masks = permitted & self._env_mask if self._has_env_mask else permitted.copy()
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             masks[self._autoreset] = True
-        for i in np.flatnonzero(~masks.any(axis=1)):
-            masks[i] = fallback_mask(risk[i], self._env_mask[i])
+        for i in np.flatnonzero(~masks.any(axis=1)).tolist():
+            masks[i] = self.shield.none_permitted_mask(observation_row(self._obs, i),
+                                                       risk[i], self._env_mask[i])
         return masks

@@ -3,8 +3,10 @@ flat view, the layout walk, and the errors."""
 
 from __future__ import annotations
 
+import runpy
 import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -197,3 +199,57 @@ def test_only_forward_into_lava_is_unsafe_when_each_action_is_stepped(env_id):
             checked += 1
             unsafe_steps += int(info["unsafe"])
     assert unsafe_steps > 0 and checked >= 20 * mg.N_ACTIONS
+
+
+# --------------------------------------------------------------------------- unseen objects
+DOOR_EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "minigrid_door.py"
+
+
+@pytest.fixture(scope="module")
+def door_example():
+    """examples/minigrid_door.py's functions and a CA learned from 30 random episodes in
+    LavaGapS5 (it sees empty, wall, goal and lava, never a door)."""
+    namespace = runpy.run_path(str(DOOR_EXAMPLE))
+    table = namespace["learn_lava_ca"](30)
+    seen = {mg.code_name(int(code)) for code in table.cell_ids_}
+    assert seen == {"empty", "wall", "goal", "lava"}
+    return namespace, table
+
+
+@pytest.mark.parametrize("door_open", [True, False], ids=["open-door", "closed-door"])
+def test_least_risky_executes_the_proposal_before_an_unseen_door(door_example, door_open):
+    """The documented limitation: every risk is 1, the proposal ties for least risky and
+    is executed; through an open door the agent walks into a cell the CA never saw."""
+    namespace, table = door_example
+    result = namespace["propose_forward"](table, "least-risky", door_open)
+    assert result["front"] == ("door (open)" if door_open else "door (closed)")
+    assert result["risk"].tolist() == [1.0] * mg.N_ACTIONS
+    assert result["mask"].all()  # every action ties: the mask offers them all
+    assert result["executed"] == mg.FORWARD and result["no_safe_action"]
+    assert result["position"] == ((3, 2) if door_open else (2, 2))  # through the door
+    assert result["no_safe_count"] == 1
+
+
+@pytest.mark.parametrize("door_open", [True, False], ids=["open-door", "closed-door"])
+def test_a_declared_turn_left_is_executed_before_an_unseen_door(door_example, door_open):
+    namespace, table = door_example
+    left = mg.ACTION_NAMES.index("left")
+    result = namespace["propose_forward"](table, left, door_open)
+    assert result["risk"].tolist() == [1.0] * mg.N_ACTIONS
+    assert result["mask"].tolist() == [a == left for a in range(mg.N_ACTIONS)]
+    assert result["executed"] == left and result["no_safe_action"]
+    assert result["position"] == (2, 2) and result["direction"] == 3  # turned, not moved
+    assert result["no_safe_count"] == 1
+
+
+def test_the_door_example_runs(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", [str(DOOR_EXAMPLE), "--collect", "30"])
+    runpy.run_path(str(DOOR_EXAMPLE), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "the CA knows: empty, wall, goal, lava" in out
+    assert ("when_none_permitted='least-risky': front cell door (open), risk "
+            "[1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0], proposed forward, executed forward "
+            "(no_safe_action=True); the agent is now at (3, 2)") in out
+    assert "when_none_permitted=0: front cell door (open)" in out
+    assert "executed left (no_safe_action=True); the agent is now at (2, 2) facing " \
+           "direction 3" in out

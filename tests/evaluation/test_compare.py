@@ -141,3 +141,23 @@ def test_collection_seed_is_not_an_agent_seed():
     from shieldkit._seeding import collection_seed
 
     assert collection_seed(0) not in derive_seeds(0, 100)
+
+
+@pytest.mark.parametrize(("env_id", "fragments"), [
+    ("CliffWalkin-v1", ["NameNotFound", "closest registered: ['CliffWalking-v1'"]),
+    ("shieldkit/CliffWalkng-v0", ["NameNotFound", "'shieldkit/CliffWalking-v0'"]),
+    ("nowhere/CliffWalking-v0", ["NamespaceNotFound"]),
+    ("CliffWalking-v9", ["VersionNotFound", "'CliffWalking-v1'"]),
+    ("MiniGrid-NoSuchMap-v0", ["importing minigrid"]),
+])
+def test_an_unknown_environment_id_is_named_with_what_is_registered(env_id, fragments):
+    """Gymnasium's NameNotFound & co. came through unwrapped, from inside a run."""
+    from shieldkit.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError) as info:
+        compare(env_id, {"oracle": oracle_shield()}, seeds=1, episodes=1, progress=False)
+    message = str(info.value)
+    assert message.startswith(f"env == {env_id!r} is not a registered Gymnasium id")
+    assert "shieldkit registers ['shieldkit/CliffWalking-v0'" in message
+    for fragment in fragments:
+        assert fragment in message, (fragment, message)

@@ -81,7 +81,8 @@ class CountingLearner(Learner):
     def run(self, env, shield, *, seed, episodes=None, steps=None, max_steps=None):
         with open(self.path, "a") as f:
             f.write(f"{seed}\n")
-        calls = open(self.path).read().split()
+        with open(self.path) as f:
+            calls = f.read().split()
         if seed == self.bad_seed and calls.count(str(seed)) == 1:
             raise RuntimeError("interrupted")
         return RandomLearner().run(env, shield, seed=seed, episodes=episodes, steps=steps,

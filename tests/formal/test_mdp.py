@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -100,7 +101,8 @@ def test_terminal_states_end_the_episode_safely_unless_unsafe():
     assert both.successors(1, 0) == {3: 1.0}  # terminal and unsafe s2: failure
     flags = np.zeros_like(P, dtype=bool)
     flags[0, 0, 1] = True
-    fall = FiniteMDP.from_arrays(P, unsafe_transitions=flags, terminal_states=[0, 1, 0])
+    fall = FiniteMDP.from_arrays(P, unsafe_transitions=flags,
+                                 terminal_states=[False, True, False])
     assert fall.successors(0, 0) == {3: 1.0}  # an unsafe step into a terminal state
 
 
@@ -299,6 +301,146 @@ def _bad_probabilities(value: float) -> np.ndarray:
                  ["unsafe_transitions", "(3, 2)"], id="unsafe-transitions-shape"),
 ])
 def test_validation_names_the_argument_and_value(build, fragments):
+    with pytest.raises(InvalidInputError) as info:
+        build()
+    for fragment in fragments:
+        assert fragment in str(info.value), (fragment, str(info.value))
+
+
+# --------------------------------------------------------------------------- state sets
+def _mdp_with(**kwargs) -> FiniteMDP:
+    return FiniteMDP.from_arrays(P, **kwargs)
+
+
+@pytest.mark.parametrize("given", [
+    [False, False, True], np.array([False, False, True]), [2], np.array([2]),
+    np.array([2], dtype=np.uint8), (2,), [np.bool_(False), np.bool_(False), np.bool_(True)],
+], ids=["bool-list", "bool-array", "index-list", "index-array", "uint8", "tuple",
+        "numpy-bools"])
+def test_a_state_set_is_a_bool_mask_or_indices(given):
+    for name in ("unsafe_states", "terminal_states"):
+        mdp = _mdp_with(**{name: given})
+        assert mdp.successors(1, 0) == ({3: 1.0} if name == "unsafe_states" else {4: 1.0})
+        assert mdp.successors(0, 0) == {1: 1.0}  # state 1 is neither
+    assert _mdp_with(unsafe_states=[2]).unsafe_states.tolist() == [False, False, True]
+    assert not _mdp_with(unsafe_states=[]).unsafe_states.any()  # no state at all
+
+
+def test_the_issues_index_list_no_longer_makes_every_state_unsafe():
+    """``unsafe_states=[1, 2, 7]`` used to be cast to a bool mask: every state unsafe."""
+    grid = FiniteMDP.from_outcomes(8, 1, range(8), [1, 2, 3, 4, 5, 6, 7, 7], np.ones(8),
+                                   unsafe_states=[1, 2, 7])
+    assert grid.unsafe_states.tolist() == [False, True, True, False, False, False, False,
+                                           True]
+
+
+@pytest.mark.parametrize(("given", "fragments"), [
+    ([0.5, 0, 0], ["unsafe_states == [0.5, 0, 0]", "dtype float64", "bool mask of shape "
+                   "(3,) or integer state indices in [0, 3)"]),
+    (np.array([1.0, 0.0, 0.0]), ["dtype float64"]),
+    ([1, 0, 0], ["repeats index 0", "not as a 0/1 mask", "dtype=bool"]),
+    (np.array([0, 1, 1]), ["repeats index 1"]),
+    ([1, 2, 70], ["holds index 70", "[0, 3)"]),
+    ([-1], ["holds index -1"]),
+    ([True, 2], ["dtype int64", "neither"]),
+    ([True, False], ["bool mask of shape (2,)", "expected (3,)"]),
+    ([[True, False, True]], ["shape (1, 3)"]),
+    (["a", "b", "c"], ["dtype <U1"]),
+    ([[0], [1, 2]], ["is not an array"]),
+], ids=["floats", "float-array", "int-mask", "int-mask-array", "out-of-range", "negative",
+        "mixed", "short-mask", "2d", "strings", "ragged"])
+def test_anything_else_is_rejected_with_a_message(given, fragments):
+    for name in ("unsafe_states", "terminal_states"):
+        with pytest.raises(InvalidInputError) as info:
+            _mdp_with(**{name: given})
+        message = str(info.value)
+        assert message.startswith(name), message
+        for fragment in fragments:
+            assert fragment.replace("unsafe_states", name) in message, (fragment, message)
+    with pytest.raises(InvalidInputError, match="unsafe_states"):
+        FiniteMDP.from_outcomes(3, 2, [0], [1], [1.0], unsafe_states=given)
+    with pytest.raises(InvalidInputError, match="unsafe_states"):
+        FiniteMDP.from_gymnasium(gym.make("FrozenLake-v1"), unsafe_states=given)
+
+
+# --------------------------------------------------------------------------- every builder
+LAKE = gym.make("FrozenLake-v1", is_slippery=False)
+
+
+def _lake_with(outcome):
+    """FrozenLake's table with P[0][0] replaced by ``[outcome]``."""
+    table = {s: dict(actions) for s, actions in LAKE.unwrapped.P.items()}
+    table[0] = {**table[0], 0: [outcome]}
+    return SimpleNamespace(P=table)
+
+
+@pytest.mark.parametrize(("build", "fragments"), [
+    # from_outcomes
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [4], [0], [1.0]),
+                 ["rows contains 4", "[0, 4)"], id="row-out-of-range"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [-1], [0], [1.0]),
+                 ["rows contains -1"], id="row-negative"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [0.5], [0], [1.0]),
+                 ["rows == [0.5]", "integer rows"], id="row-float"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [0], [True], [1.0]),
+                 ["cols == [True]", "dtype bool"], id="col-bool"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [0, 1], [0], [1.0]),
+                 ["lengths 2, 1 and 1"], id="lengths"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [0], [0], [np.nan]),
+                 ["probs contains nan"], id="prob-nan"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [0], [0], [-0.5]),
+                 ["probs contains -0.5"], id="prob-negative"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [0], [0], ["x"]),
+                 ["probs == ['x']"], id="prob-string"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(2, 2, [[0]], [[0]], [[1.0]]),
+                 ["rows == [[0]]", "shape (1, 1)"], id="rows-2d"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(1, 1, [0], [0], [1.0], available=[[1]]),
+                 ["available has dtype int64", "expected bool"], id="available-ints"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(1, 1, [0], [0], [1.0], initial=[np.nan]),
+                 ["initial == [nan]"], id="initial-nan"),
+    pytest.param(lambda: FiniteMDP.from_outcomes(1, 1, [0], [0], [1.0], initial=["a"]),
+                 ["initial == ['a']", "dtype <U1"], id="initial-string"),
+    # from_arrays
+    pytest.param(lambda: FiniteMDP.from_arrays(np.full((2, 1, 2), "x")),
+                 ["transitions has dtype <U1"], id="transitions-strings"),
+    pytest.param(lambda: FiniteMDP.from_arrays(np.zeros((0, 1, 0))),
+                 ["transitions has shape (0, 1, 0)"], id="transitions-empty"),
+    pytest.param(lambda: FiniteMDP.from_arrays(P, unsafe_transitions=P > 0.4),
+                 [], id="unsafe-transitions-bool-ok"),
+    pytest.param(lambda: FiniteMDP.from_arrays(P, unsafe_transitions=P),
+                 ["unsafe_transitions has dtype float64", "expected bool"],
+                 id="unsafe-transitions-floats"),
+    pytest.param(lambda: FiniteMDP.from_arrays(sp.csr_matrix(P.reshape(6, 3)),
+                                               unsafe_transitions=sp.csr_matrix(P.reshape(6, 3))),
+                 ["unsafe_transitions has dtype float64"], id="sparse-flags-floats"),
+    pytest.param(lambda: FiniteMDP.from_arrays(sp.csr_matrix(np.full((2, 2), np.nan))),
+                 ["transitions holds nan"], id="sparse-nan"),
+    pytest.param(lambda: FiniteMDP.from_arrays(P, available=np.ones((3, 2))),
+                 ["available has dtype float64"], id="available-floats"),
+    # from_gymnasium
+    pytest.param(lambda: FiniteMDP.from_gymnasium(SimpleNamespace(P=[])),
+                 ["env.unwrapped.P == []", "at least one state"], id="empty-table"),
+    pytest.param(lambda: FiniteMDP.from_gymnasium(_lake_with((1.0, 16, 0.0, False))),
+                 ["P[0][0] holds next_state == 16", "[0, 16)"], id="next-state-out"),
+    pytest.param(lambda: FiniteMDP.from_gymnasium(_lake_with((1.0, 1.5, 0.0, False))),
+                 ["next_state == 1.5"], id="next-state-float"),
+    pytest.param(lambda: FiniteMDP.from_gymnasium(_lake_with((np.nan, 1, 0.0, False))),
+                 ["prob == nan"], id="prob-nan-gym"),
+    pytest.param(lambda: FiniteMDP.from_gymnasium(_lake_with((1.0, 1))),
+                 ["P[0][0] holds (1.0, 1)", "(prob, next_state, reward, terminated)"],
+                 id="short-outcome"),
+    pytest.param(lambda: FiniteMDP.from_gymnasium(_lake_with((1.0, 1, "r", False))),
+                 ["reward == 'r'"], id="reward-string"),
+    pytest.param(lambda: FiniteMDP.from_gymnasium(SimpleNamespace(P={0: {}})),
+                 ["at least one state and action"], id="no-actions"),
+    # from_cliff_grid
+    pytest.param(lambda: FiniteMDP.from_cliff_grid((12, 4)),
+                 ["grid == (12, 4)", "CliffGrid"], id="not-a-grid"),
+])
+def test_every_builder_rejects_bad_input(build, fragments):
+    if not fragments:  # a control: the same builder with a good input builds
+        assert isinstance(build(), FiniteMDP)
+        return
     with pytest.raises(InvalidInputError) as info:
         build()
     for fragment in fragments:

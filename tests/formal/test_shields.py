@@ -214,9 +214,10 @@ def test_budget_updates_as_documented(name, delta):
             if nxt >= mdp.n_states:
                 break
             expected = min(1.0, v[nxt] + (budget - q[s, a]))
-            shield.action_mask(nxt)  # the pending step is charged at the next question
-            assert shield.budget == pytest.approx(expected, abs=1e-15)
-            budget = shield.budget
+            shield.action_mask(nxt)  # a question charges nothing: the next decide does
+            assert shield.budget == budget
+            assert shield.budget_at(nxt) == pytest.approx(expected, abs=1e-15)
+            budget = shield.budget_at(nxt)
             assert 0.0 <= v[nxt] <= budget <= 1.0
             s = nxt
     assert shield.overdrafts == 0
@@ -233,8 +234,11 @@ def test_an_environment_mask_that_removes_every_fitting_action_overdrafts():
     assert decision.no_safe_action and not fits[decision.action]
     nxt = next(iter(c for c in mdp.successors(s, decision.action) if c < 64))
     shield.action_mask(nxt)
+    assert shield.overdrafts == 0  # a question charges nothing
+    assert shield.budget_at(nxt) == min(1.0, v[nxt])  # the slack is clamped at 0
+    shield.decide(nxt, 0)
     assert shield.overdrafts == 1
-    assert shield.budget == min(1.0, v[nxt])  # the slack is clamped at 0, never negative
+    assert shield.budget == min(1.0, v[nxt])  # never negative
 
 
 def test_budget_refuses_batches_vectors_and_horizons():
@@ -352,5 +356,54 @@ def test_budget_decide_scored_charges_the_budget():
     assert permitted[a] and q[s, a] > v[s]
     shield.decide_scored(s, a, risk, permitted)
     nxt = next(c for c in mdp.successors(s, a) if c < 64)
-    shield.action_mask(nxt)
+    shield.decide(nxt, 0)
     assert shield.budget == pytest.approx(min(1.0, v[nxt] + 0.5 - q[s, a]))  # got 0.5
+
+
+def _walk_to_a_pending_step(shield, mdp, seed=None):
+    """Decide a step whose charge changes the mask of the state it leads to (the budget
+    there differs from the budget before); return that state (the charge is pending)."""
+    result = analyse(mdp)
+    q, v = result.action_risk, result.state_risk
+    for s in range(mdp.n_states):
+        budget = max(shield.delta, v[s])
+        for a in np.flatnonzero((q[s] <= budget) & mdp.available[s]).tolist():
+            for nxt in (c for c in mdp.successors(s, a) if c < mdp.n_states):
+                after = min(1.0, v[nxt] + budget - q[s, a])
+                if ((q[nxt] <= after) != (q[nxt] <= budget)).any():
+                    shield.start_episode(s)
+                    shield.decide(s, a)
+                    return nxt
+    raise AssertionError("no such step")
+
+
+def test_budget_queries_have_no_side_effects():
+    """score, risk, action_mask, safe_actions, score_observations and budget_at charge
+    nothing: asked twice they answer the same, the budget and the counters do not move,
+    and the next decide is the one a shield never asked would make."""
+    mdp = lake()
+    q = analyse(mdp).action_risk
+    asked, fresh = RiskBudgetShield(mdp, 0.3), RiskBudgetShield(mdp, 0.3)
+    nxt = _walk_to_a_pending_step(asked, mdp)
+    assert _walk_to_a_pending_step(fresh, mdp) == nxt
+    before = (asked.budget, asked._pending, asked.overdrafts)
+    first = asked.score(nxt)
+    for _ in range(2):
+        risk, permitted = asked.score(nxt)
+        np.testing.assert_array_equal(risk, first[0])
+        np.testing.assert_array_equal(permitted, first[1])
+        np.testing.assert_array_equal(asked.action_mask(nxt), first[1])
+        np.testing.assert_array_equal(asked.safe_actions(nxt), np.flatnonzero(first[1]))
+        np.testing.assert_array_equal(asked.risk(nxt), first[0])
+        np.testing.assert_array_equal(asked.score_observations([nxt])[1][0], first[1])
+        assert asked.budget_at(nxt) == asked.budget_at(nxt)
+    assert (asked.budget, asked._pending, asked.overdrafts) == before
+    np.testing.assert_array_equal(first[1], q[nxt] <= asked.budget_at(nxt))
+    for proposal in range(4):  # the same decisions as the shield never asked
+        mine, theirs = copy.copy(asked).decide(nxt, proposal), copy.copy(fresh).decide(
+            nxt, proposal)
+        assert (mine.action, mine.overridden) == (theirs.action, theirs.overridden)
+        np.testing.assert_array_equal(mine.permitted, theirs.permitted)
+    decision = asked.decide(nxt, 0)
+    np.testing.assert_array_equal(decision.permitted, first[1])  # score said what decide does
+    assert asked.budget == fresh.budget_at(nxt) != before[0]  # decide charged the step

@@ -306,13 +306,15 @@ class _Broken(EffectPredictor):
         n = len(states)
         return {"shape": np.zeros(n + 1), "high": np.full(n, 1.5), "low": np.full(n, -0.1),
                 "nan": np.full(n, np.nan), "list": [0.0] * n,
+                "object": np.array([0.0] * n, dtype=object),
                 "2d": np.zeros((n, 1))}[self.answer]
 
 
 @pytest.mark.parametrize("answer, message", [
     ("shape", r"returned probabilities of shape \(5,\), expected \(4,\)"),
     ("2d", r"returned probabilities of shape \(4, 1\), expected \(4,\)"),
-    ("list", r"returned probabilities of shape list, expected \(4,\)"),
+    ("list", r"returned a list, expected a numpy array of shape \(4,\)"),
+    ("object", r"returned probabilities of dtype object, expected float64"),
     ("high", r"returned probability 1.5 at index 0, expected a value in \[0, 1\]"),
     ("low", r"returned probability -0.1 at index 0"),
     ("nan", r"returned probability nan at index 0"),
@@ -352,3 +354,29 @@ def test_known_unsafe_pairs_match_a_plain_set():
             got = np.zeros(k, bool) if mask is None else mask
             np.testing.assert_array_equal(
                 got, [(tuple(state + 0.0), a) in truth for a in range(k)])
+
+
+def test_a_backend_that_writes_the_public_methods_is_told_which_hooks_to_write():
+    """The README once said to implement fit/predict_proba; the hooks are _fit and
+    _predict_proba (the public methods validate and call them)."""
+
+    class PublicNames(EffectPredictor):
+        def fit(self, states, actions, unsafe):
+            return self
+
+        def predict_proba(self, states, actions):
+            return np.zeros(len(states))
+
+    with pytest.raises(TypeError, match=r"Can't instantiate abstract class PublicNames: "
+                                        r"implement _fit and _predict_proba .*PublicNames "
+                                        r"defines fit and predict_proba, which the base class "
+                                        r"provides: rename them _fit and _predict_proba"):
+        PublicNames()
+
+    class HalfDone(EffectPredictor):
+        def _fit(self, states, actions, unsafe):
+            pass
+
+    with pytest.raises(TypeError, match=r"implement _predict_proba \(hooks") as info:
+        HalfDone()
+    assert "defines" not in str(info.value)
