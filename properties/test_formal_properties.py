@@ -49,6 +49,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
+from properties._defects import ForgetsTheCharge
 from properties._helpers import FAILS, no_shrink_settings, record
 from properties._mdps import Spec, exact_risk, keeps, region_of, specs
 from shieldkit import Shield
@@ -381,14 +382,6 @@ def ignores_one_actions_failures(mdp: FiniteMDP) -> Shield:
                                            mdp.available, mdp.unsafe_states, mdp.initial))
 
 
-class ForgetsTheCharge(RiskBudgetShield):
-    """Defect: the update forgets to subtract q(s, a): b' = min(1, v(s') + b)."""
-
-    def _budget_at(self, s):
-        if self._pending is not None:
-            self._pending = None
-            self.budget = min(1.0, self._v_list[s] + self.budget)
-        return super()._budget_at(s)
 
 
 class PermitsUpToTheEpisodeBound(RiskBudgetShield):

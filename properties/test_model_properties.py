@@ -33,6 +33,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from properties._defects import LastOutcomeWins
 from properties._helpers import FAILS, no_shrink_settings, plant
 from shieldkit import OraclePredictor, Shield
 from shieldkit.envs import cliff_walking
@@ -224,20 +225,6 @@ class RightWallLetsThrough(cliff_walking.CliffGrid):
             object.__setattr__(self, name, table)
 
 
-class LastOutcomeWins(TransitionTableModel):
-    """Defect: the probability of the unsafe outcomes assigned with ``=`` instead of
-    accumulated with ``+=`` (the last unsafe outcome's probability wins)."""
-
-    def __init__(self, transitions: Any, unsafe: Any, *, tolerance: float = 0.0) -> None:
-        super().__init__(transitions, unsafe, tolerance=tolerance)
-        probability = np.zeros((self.n_states, self.n_actions))
-        for s in range(self.n_states):
-            for a in range(self.n_actions):
-                for prob, next_state, reward, *_ in transitions[s][a]:
-                    if unsafe(s, a, int(next_state), float(reward)):
-                        probability[s, a] = float(prob)  # the defect: = for +=
-        self.unsafe_probability = probability
-        self.unsafe_table = probability > self.tolerance
 
 
 @pytest.mark.parametrize("defect", [GoalIsCliff, RightWallLetsThrough],

@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from properties._defects import LastOutcomeWins
 from shieldkit import InvalidInputError, OraclePredictor, Shield, oracle_shield
 from shieldkit.envs.cliff_walking import CliffGrid
 from shieldkit.envs.transition_table import (
@@ -183,20 +184,6 @@ def test_slippery_frozen_lake_pinned_pairs():
     assert strict.unsafe_actions([12]).tolist() == [False, False, False, True]
 
 
-class LastOutcomeWins(TransitionTableModel):
-    """Planted defect: the probability of the unsafe outcomes assigned with ``=``
-    instead of accumulated with ``+=`` (the last unsafe outcome's probability wins)."""
-
-    def __init__(self, transitions, unsafe, *, tolerance=0.0):
-        super().__init__(transitions, unsafe, tolerance=tolerance)
-        probability = np.zeros((self.n_states, self.n_actions))
-        for s in range(self.n_states):
-            for a in range(self.n_actions):
-                for prob, next_state, reward, *_ in transitions[s][a]:
-                    if unsafe(s, a, int(next_state), float(reward)):
-                        probability[s, a] = float(prob)  # the defect: = for +=
-        self.unsafe_probability = probability
-        self.unsafe_table = probability > self.tolerance
 
 
 @pytest.mark.parametrize("lake", sorted(LAKES))

@@ -33,6 +33,7 @@ import numpy as np
 import pytest
 from scipy.stats import beta
 
+from properties._defects import ForgetsTheCharge
 from shieldkit import Shield
 from shieldkit.envs.transition_table import cliff_fall, frozen_lake_holes
 from shieldkit.formal import (
@@ -139,14 +140,6 @@ class TwiceTheBudget(RiskBudgetShield):
         self.budget = self.episode_bound = min(1.0, 2.0 * self.budget)
 
 
-class ForgetsTheCharge(RiskBudgetShield):
-    """Defect: the update forgets to subtract q(s, a): b' = min(1, v(s') + b)."""
-
-    def _budget_at(self, s):
-        if self._pending is not None:
-            self._pending = None
-            self.budget = min(1.0, self._v_list[s] + self.budget)
-        return super()._budget_at(s)
 
 
 #: (model, delta, episodes): episodes chosen for power against the 2x defect.
