@@ -101,9 +101,12 @@ def read_archive(path: str | os.PathLike, *, kind: str) -> tuple[dict[str, Any],
     # a member's compression method or flags.
     except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError,
             NotImplementedError, RuntimeError) as exc:
+        # numpy reads a file that is no archive at all as pickled data and suggests
+        # allow_pickle=True, advice a file of unknown origin must not come with
+        reason = ("it is not an .npz archive" if "allow_pickle" in str(exc) else str(exc))
         raise PersistenceError(
-            f"{str(path)!r} is not a readable shieldkit file (truncated or corrupted?): {exc}"
-        ) from None
+            f"{str(path)!r} is not a readable shieldkit file (truncated or corrupted?): "
+            f"{reason}") from None
     if _HEADER_KEY not in members:
         raise PersistenceError(f"{str(path)!r} has no shieldkit header")
     try:

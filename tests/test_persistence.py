@@ -401,3 +401,11 @@ def test_a_file_cannot_make_loading_import_a_foreign_module(tmp_path):
     with pytest.raises(PersistenceError, match="not shieldkit's"):
         load_predictor(tmp_path / "evil.npz")
     assert "antigravity" not in sys.modules
+
+
+def test_a_file_that_is_no_archive_is_named_without_numpy_pickle_advice(tmp_path):
+    path = tmp_path / "notes.npz"
+    path.write_text("not a shield\n")
+    with pytest.raises(PersistenceError, match="not an .npz archive") as info:
+        load_shield(path)
+    assert "allow_pickle" not in str(info.value)
