@@ -85,7 +85,7 @@ _EXTERNAL = ("numpy", "np", "npt", "gymnasium", "gym", "torch", "sklearn", "scip
              "matplotlib", "pymunk", "stormpy", "numba", "hypothesis", "pytest", "joblib",
              "typing", "typing_extensions", "collections", "abc", "os", "pathlib",
              "dataclasses", "enum", "types", "concurrent", "zipfile", "json", "io",
-             "builtins")
+             "builtins", "stable_baselines3", "sb3_contrib", "minigrid")
 _BUILTINS = sorted(name for name in dir(builtins) if not name.startswith("_"))
 nitpick_ignore_regex = [
     (r"py:.*", rf"({'|'.join(map(re.escape, _EXTERNAL))})(\..+)?"),
