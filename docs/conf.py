@@ -110,4 +110,7 @@ sphinx_gallery_conf = {
     "download_all_examples": False,
     "show_memory": False,
     "capture_repr": (),
+    # no computation-time pages: they load DataTables and jQuery from CDNs (the site is
+    # offline), and their timings are of the build machine, not of the examples
+    "write_computation_times": False,
 }

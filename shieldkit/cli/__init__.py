@@ -19,6 +19,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
+import shieldkit
 from shieldkit.cli import reproduce, verify
 from shieldkit.cli._args import (
     EXIT_BAD_INPUT,
@@ -40,6 +41,8 @@ def build_parser() -> Parser:
     """The ``shieldkit`` argument parser."""
     parser = Parser(prog="shieldkit",
                     description="Shields for safe exploration in reinforcement learning.")
+    parser.add_argument("--version", action="version",
+                        version=f"shieldkit {shieldkit.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     reproduce.add_parser(sub)
     verify.add_parser(sub)

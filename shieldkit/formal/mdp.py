@@ -324,19 +324,25 @@ class FiniteMDP:
         """From a Gymnasium toy-text table ``env.unwrapped.P`` (``CliffWalking-v1``,
         ``FrozenLake-v1``, ``Taxi-v3``, possibly wrapped).
 
+        The table's ``terminated`` flag of a safe outcome ends the episode (DONE); the
+        initial distribution is ``env.unwrapped.initial_state_distrib`` (which
+        Gymnasium's toy-text environments have), else None.
+
         Parameters
         ----------
         env : gymnasium.Env
+            A toy-text environment, possibly wrapped.
         unsafe : callable ``(state, action, next_state, reward) -> bool``, optional
             Which outcomes are unsafe (for example
             :func:`~shieldkit.envs.transition_table.cliff_fall` or
             :func:`~shieldkit.envs.transition_table.frozen_lake_holes`).
-        unsafe_states : array-like of bool, optional
-            States whose entry is failure.
+        unsafe_states : array-like of bool or int, optional
+            States whose entry is failure: a bool mask of length ``n_states`` or
+            integer state indices (as in :meth:`from_arrays`).
 
-        The table's ``terminated`` flag of a safe outcome ends the episode (DONE); the
-        initial distribution is ``env.unwrapped.initial_state_distrib`` (which
-        Gymnasium's toy-text environments have), else None.
+        Returns
+        -------
+        FiniteMDP
         """
         base = getattr(env, "unwrapped", env)
         table = getattr(base, "P", None)

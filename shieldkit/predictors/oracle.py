@@ -14,14 +14,15 @@ from shieldkit.predictors.base import EffectPredictor
 class SafetyModel(Protocol):
     """An exact model of which actions lead into the unsafe set.
 
+    A model may also have ``n_states``: its states are then the indices ``0 ..
+    n_states - 1`` (one feature) and shields built on it precompute every decision.
+
     Attributes
     ----------
     n_actions : int
+        Number of discrete actions.
     n_features : int
         Length of the state vector the model reads.
-
-    A model may also have ``n_states``: its states are then the indices ``0 ..
-    n_states - 1`` (one feature) and shields built on it precompute every decision.
     """
 
     n_actions: int

@@ -73,3 +73,13 @@ def test_the_console_script_and_module_run():
     result = subprocess.run([sys.executable, "-m", "shieldkit", "reproduce", "--help"],
                             capture_output=True, text=True, check=True)
     assert "--seeds" in result.stdout
+
+
+def test_version_prints_the_package_version(capsys):
+    import shieldkit
+    from shieldkit.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"shieldkit {shieldkit.__version__}"
