@@ -406,6 +406,6 @@ def test_a_file_cannot_make_loading_import_a_foreign_module(tmp_path):
 def test_a_file_that_is_no_archive_is_named_without_numpy_pickle_advice(tmp_path):
     path = tmp_path / "notes.npz"
     path.write_text("not a shield\n")
-    with pytest.raises(PersistenceError, match="not an .npz archive") as info:
+    with pytest.raises(PersistenceError, match=r"not an \.npz archive") as info:
         load_shield(path)
     assert "allow_pickle" not in str(info.value)
