@@ -18,8 +18,8 @@ import signal
 import sys
 import traceback
 from collections.abc import Sequence
+from importlib import metadata
 
-import shieldkit
 from shieldkit.cli import reproduce, verify
 from shieldkit.cli._args import (
     EXIT_BAD_INPUT,
@@ -41,8 +41,9 @@ def build_parser() -> Parser:
     """The ``shieldkit`` argument parser."""
     parser = Parser(prog="shieldkit",
                     description="Shields for safe exploration in reinforcement learning.")
+    # the installed distribution's version (the cli may not import the package facade)
     parser.add_argument("--version", action="version",
-                        version=f"shieldkit {shieldkit.__version__}")
+                        version=f"shieldkit {metadata.version('shieldkit')}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     reproduce.add_parser(sub)
     verify.add_parser(sub)
