@@ -36,7 +36,7 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.utils import obs_as_tensor
 
-from shieldkit._validation import check_int
+from shieldkit._validation import check_choice, check_int
 from shieldkit.errors import InvalidInputError
 from shieldkit.learners.preferences import ModelPreferences
 
@@ -85,11 +85,8 @@ class ShieldCallback(BaseCallback):
         if preferences is not None and not isinstance(preferences, ModelPreferences):
             raise InvalidInputError(f"preferences == {preferences!r}, must be a "
                                     f"ModelPreferences or None")
-        if learn_from not in ("executed", "proposed"):
-            raise InvalidInputError(f"learn_from == {learn_from!r}, must be 'executed' or "
-                                    f"'proposed'")
         self.preferences = preferences
-        self.learn_from = learn_from
+        self.learn_from = check_choice(learn_from, "learn_from", ("executed", "proposed"))
         self.replaced = 0  # stored actions replaced by the executed ones
         self._buffer: Any = None
         self._on_policy = False
