@@ -184,9 +184,16 @@ class Shield:
     #: must then call :meth:`start_episode` at every reset, one episode at a time.
     episodic: bool = False
 
-    def start_episode(self, observation: Any) -> None:
+    def start_episode(self, observation: Any, *, env: int = 0) -> None:
         """Called with the first observation of every episode (``ShieldWrapper.reset``,
-        the episode loop). Stateless shields ignore it."""
+        the episode loop); ``env`` is the sub-environment of a vector env. Stateless
+        shields ignore it."""
+
+    def observe(self, observation: Any, action: int, next_observation: Any, *,
+                info: Any = None, env: int = 0) -> None:
+        """Called after every executed step with the observation it was decided in, the
+        executed action and the next observation (and the step's ``info``). Stateless
+        shields ignore it."""
 
     @property
     def is_precomputed(self) -> bool:

@@ -149,7 +149,7 @@ class RiskBudgetShield(Shield):
             return int(observation)
         return int(self.features(observation)[0])  # type: ignore[misc]  # checks it
 
-    def start_episode(self, observation: Any) -> None:
+    def start_episode(self, observation: Any, *, env: int = 0) -> None:
         s = self._index(observation)
         self.episode_bound = self.budget = max(self.delta, self._v_list[s])
         self._pending = None
