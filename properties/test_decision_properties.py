@@ -103,7 +103,7 @@ def scored_rows_fail_closed(shield_cls: type[Shield] = Shield, **given_settings:
                env_mask: np.ndarray | None, preferences: np.ndarray | None) -> None:
         shield, state = one_state_shield(np.zeros(K), threshold, precompute=False,
                                          shield_cls=shield_cls)
-        decision = shield.decide_scored(state, proposal, risk, caller, preferences, env_mask)
+        decision = shield.decide(state, proposal, preferences=preferences, action_mask=env_mask, scores=(risk, caller))
         allowed = caller & _rule(risk, threshold)
         if env_mask is not None:
             allowed &= env_mask
@@ -158,7 +158,7 @@ def least_risky_when_nothing_is_permitted(shield_cls: type[Shield] = Shield,
               precompute: bool, fallback: str, preferences: np.ndarray | None) -> None:
         shield, state = one_state_shield(risk, threshold, precompute=precompute,
                                          shield_cls=shield_cls, fallback=fallback)
-        decision = shield.decide(state, proposal, preferences, action_mask=env_mask)
+        decision = shield.decide(state, proposal, preferences=preferences, action_mask=env_mask)
         assert decision.no_safe_action and not decision.permitted.any(), decision
         available = np.ones(K, bool) if env_mask is None else env_mask
         known = available & (risk >= 0.0) & (risk <= 1.0)
@@ -229,7 +229,7 @@ def best_is_the_most_preferred(fallback: Callable[[], Any] = lambda: "best",
         given_prefs: Sequence[float] | np.ndarray | None = preferences
         if preferences is not None and as_list:
             given_prefs = preferences.tolist()
-        decision = shield.decide(state, proposal, given_prefs,
+        decision = shield.decide(state, proposal, preferences=given_prefs,
                                  action_mask=env_mask if masked else None)
         permitted = _rule(risk, threshold) & (env_mask if masked else True)
         candidates = np.flatnonzero(permitted)
@@ -271,7 +271,7 @@ class NotAboveThreshold(Shield):
             mask &= np.asarray(action_mask, dtype=bool)
         if mask[action]:
             return Decision(int(action), int(action), risk, mask, False, False)
-        return super().decide_scored(state, action, risk, permitted, preferences, action_mask)
+        return super().decide(state, action, preferences=preferences, action_mask=action_mask, scores=(risk, permitted))
 
 
 class ArgminWhenNothingIsSafe(Shield):
@@ -280,7 +280,7 @@ class ArgminWhenNothingIsSafe(Shield):
 
     def decide(self, state: Any, action: int, preferences: Any = None,
                action_mask: Any = None) -> Decision:
-        decision = super().decide(state, action, preferences, action_mask)
+        decision = super().decide(state, action, preferences=preferences, action_mask=action_mask)
         available = (np.ones(self.n_actions, bool) if action_mask is None
                      else np.asarray(action_mask, dtype=bool))
         if not decision.no_safe_action or not available.any():

@@ -206,14 +206,14 @@ SLACK = 1e-12
 
 
 def budget_in(shield: RiskBudgetShield, s: int) -> float:
-    """The budget the shield's next ``decide`` in ``s`` would use, charging nothing:
-    its pure query ``budget_at``; on a shield without one (shieldkit 0.2.0, whose
-    queries charged the pending step), the budget after a query on a copy."""
-    at = getattr(shield, "budget_at", None)
-    if callable(at):
-        return float(at(s))
+    """The budget the shield's next ``decide`` (in ``s``) uses, charging nothing."""
+    return float(shield.budget_at())
+
+
+def budget_after(shield: RiskBudgetShield, s: int, a: int, col: int) -> float:
+    """The budget after the step ``s --a--> col``, observed by a copy of the shield."""
     other = copy.copy(shield)
-    other.action_mask(s)
+    other.observe(s, a, col)
     return float(other.budget)
 
 
@@ -257,9 +257,6 @@ def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
                 record("episode starts above delta")
             assert self.shield.budget == self.budget == self.shield.episode_bound
 
-        def _next_budget(self, col: int) -> float:
-            """The real shield's budget after the pending step landed in ``col``."""
-            return budget_in(self.shield, col)
 
         @rule(proposal=st.integers(0, 2), outcome=st.integers(0, 2),
               env_mask=st.none() | st.lists(st.booleans(), min_size=3, max_size=3))
@@ -325,7 +322,7 @@ def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
                 mean = 0.0
                 for col, p in self.mdp.successors(s, a).items():
                     nxt = (1.0 if col == self.mdp.fail else b - self.q[s, a]
-                           if col == self.mdp.done else self._next_budget(col))
+                           if col == self.mdp.done else budget_after(self.shield, s, a, col))
                     mean += p * nxt
                 assert mean <= b + 1e-9, (
                     f"state {s} action {a}: the expected next budget {mean} exceeds {b}")
@@ -340,6 +337,7 @@ def budget_machine(shield_cls: type[RiskBudgetShield] = RiskBudgetShield
                 record("episode failed" if col == self.mdp.fail else "episode ended")
                 self.state = None
                 return decision
+            self.shield.observe(s, a, col)
             self.budget = min(1.0, self.v[col] + max(b - self.q[s, a], 0.0))
             self.state = col
             return decision
@@ -388,9 +386,8 @@ class PermitsUpToTheEpisodeBound(RiskBudgetShield):
     """Defect: permits what fits the episode's initial budget, not the remaining one
     (the budget is charged, but the rule reads the wrong number)."""
 
-    def _budget_at(self, s):
-        super()._budget_at(s)
-        return self.episode_bound
+    def restrict(self, memory, observation, row):
+        return super().restrict(self._bounds[0], observation, row)
 
 
 def test_catches_a_delta_shield_reading_the_wrong_horizon():

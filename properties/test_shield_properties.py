@@ -158,7 +158,7 @@ def shield_replacement_is_permitted(shield_cls: type[Shield] = Shield) -> None:
         fallback = {"fixed": FixedAction(fixed), "user": user}.get(kind, kind)
         shield = scripted_shield(risk, threshold, precompute=precompute,
                                  shield_cls=shield_cls, fallback=fallback)
-        decision = shield.decide(_state(shield), proposed, preferences)
+        decision = shield.decide(_state(shield), proposed, preferences=preferences)
         assert not decision.no_safe_action
         assert isinstance(decision.action, int) and 0 <= decision.action < K
         assert permitted[decision.action], (
@@ -220,8 +220,8 @@ def same_decisions(a: Shield, b: Shield, state: Any) -> None:
     np.testing.assert_array_equal(a.risk(state), b.risk(state))
     preferences = np.arange(a.n_actions, dtype=np.float64)[::-1]
     for action in range(a.n_actions):
-        assert a.decide(state, action, preferences).action == \
-            b.decide(state, action, preferences).action, (state, action)
+        assert a.decide(state, action, preferences=preferences).action == \
+            b.decide(state, action, preferences=preferences).action, (state, action)
 
 
 def persistence_roundtrip(shield: Shield, states: Any) -> None:

@@ -563,13 +563,13 @@ def test_decide_scored_makes_the_decision_decide_makes():
     q = np.array([0.0, 3.0, 2.0, 1.0])
     for cell in range(48):
         for action in range(4):
-            a = shield.decide_scored(cell, action, risk[cell], permitted[cell], q)
-            b = twin.decide(cell, action, q)
+            a = shield.decide(cell, action, preferences=q, scores=(risk[cell], permitted[cell]))
+            b = twin.decide(cell, action, preferences=q)
             assert (a.action, a.overridden, a.no_safe_action) == (
                 b.action, b.overridden, b.no_safe_action)
     assert shield.stats == twin.stats
     with pytest.raises(InvalidInputError, match="action == 4"):
-        shield.decide_scored(0, 4, risk[0], permitted[0])
+        shield.decide(0, 4, scores=(risk[0], permitted[0]))
 
 
 # --------------------------------------------------------------------------- review fixes
@@ -591,12 +591,12 @@ def test_least_risky_without_finite_risk_takes_the_first_candidate():
 def test_decide_scored_never_permits_what_the_risk_forbids():
     shield = oracle_shield(precompute=False)
     everything = np.ones(4, dtype=bool)
-    decision = shield.decide_scored(0, 1, np.full(4, np.nan), everything)
+    decision = shield.decide(0, 1, scores=(np.full(4, np.nan), everything))
     assert not decision.permitted.any() and decision.no_safe_action
-    decision = shield.decide_scored(0, 1, np.array([0.0, 0.99, 0.0, 0.0]), everything)
+    decision = shield.decide(0, 1, scores=(np.array([0.0, 0.99, 0.0, 0.0]), everything))
     assert decision.overridden and decision.action != 1
     with pytest.raises(InvalidInputError, match="shapes"):
-        shield.decide_scored(0, 1, np.zeros(3), np.ones(3, dtype=bool))
+        shield.decide(0, 1, scores=(np.zeros(3), np.ones(3, dtype=bool)))
 
 
 def test_score_batch_validates_its_states():
@@ -622,9 +622,9 @@ def test_a_broken_predictor_does_not_let_the_proposal_through():
     for fallback, preferences, expected in (("fixed:2", None, 2),
                                             ("best", [0.0, 5.0, 1.0, 2.0], 1)):
         shield = Shield(predictor, fallback=fallback, precompute=False)
-        decision = shield.decide(np.zeros(1), 0, preferences)
+        decision = shield.decide(np.zeros(1), 0, preferences=preferences)
         assert decision.no_safe_action and decision.action == expected
         assert decision.overridden and shield.stats.predictor_failures == 1
     masked = Shield(predictor, fallback="fixed:2", precompute=False)
-    decision = masked.decide(np.zeros(1), 0, None, [True, True, False, True])
+    decision = masked.decide(np.zeros(1), 0, preferences=None, action_mask=[True, True, False, True])
     assert decision.action in (0, 1, 3) and masked.stats.fallback_rejections == 1

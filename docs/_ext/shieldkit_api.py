@@ -45,7 +45,7 @@ from typing import Any
 PUBLIC_MODULES = (
     "shieldkit",
     "shieldkit.shield",
-    "shieldkit.decision",
+    "shieldkit.shield.decision",
     "shieldkit.fallback",
     "shieldkit.features",
     "shieldkit.discretize",

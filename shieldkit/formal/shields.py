@@ -23,13 +23,11 @@ with the model's confidence ``1 - alpha``.
 
 from __future__ import annotations
 
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
-from shieldkit._decision_table import make_decision
 from shieldkit._validation import check_probability
-from shieldkit.decision import Decision
 from shieldkit.errors import InvalidInputError
 from shieldkit.fallback import LEAST_RISKY, Fallback, NonePermittedSpec
 from shieldkit.formal.analysis import TOLERANCE
@@ -39,7 +37,8 @@ from shieldkit.formal.predictors import (
     RelativeRiskPredictor,
     WinningRegionPredictor,
 )
-from shieldkit.shield import Shield
+from shieldkit.shield import Shield, StatefulShield
+from shieldkit.shield.rows import Row
 
 
 def delta_shield(mdp: FiniteMDP, delta: float, horizon: int | None = None, *,
@@ -73,22 +72,26 @@ def winning_region_shield(mdp: FiniteMDP, *, fallback: str | Fallback = "best",
                   when_none_permitted=when_none_permitted)
 
 
-class RiskBudgetShield(Shield):
+class RiskBudgetShield(StatefulShield):
     """A shield whose guarantee covers the whole episode: P(fail) <= ``delta``.
 
     The state is augmented with the remaining budget ``b`` (Hamel-De le Court et al.):
-    ``b = delta`` at the start of an episode; an action ``a`` is permitted in ``s`` iff
-    ``q(s, a) <= b``, where ``q`` is an upper bound of its least probability of ever
-    failing (:func:`~shieldkit.formal.analysis.analyse`, unbounded); after the step to
-    ``s'`` the budget becomes ``min(1, v(s') + b - q(s, a))``, ``v(s')`` the least risk
-    from ``s'``. The safest action always fits, so the shield never runs out of
-    permitted actions, and the budget never goes negative.
+    ``b = max(delta, v(s_0))`` at the start of an episode; an action ``a`` is permitted
+    in ``s`` iff ``q(s, a) <= b``, where ``q`` is an upper bound of its least probability
+    of ever failing (:func:`~shieldkit.formal.analysis.analyse`, unbounded); after the
+    executed step to ``s'`` (:meth:`observe`) the budget becomes ``min(1, v(s') + b -
+    q(s, a))``, ``v(s')`` the least risk from ``s'``. The safest action always fits, so
+    the shield never runs out of permitted actions, and the budget never goes negative.
 
     Why it holds: with ``M_t`` the budget (1 once failed), ``E[M_{t+1} | past] <= M_t``
     since ``q(s, a) >= P(FAIL | s, a) + sum P(s' | s, a) v(s')``; so ``P(fail by t) <=
     E[M_t] <= delta`` for every t, whatever the agent proposes. If ``delta`` is below
     ``v(s_0)`` no behaviour achieves it: the episode then runs under ``v(s_0)``
     (``episode_bound``).
+
+    The budget is the shield's memory (:class:`~shieldkit.shield.StatefulShield`): one
+    per sub-environment, started by :meth:`start_episode` and charged by
+    :meth:`observe`, which every wrapper and the episode loop call.
 
     Parameters
     ----------
@@ -106,16 +109,16 @@ class RiskBudgetShield(Shield):
     Attributes
     ----------
     budget : float or None
-        The remaining budget (None before the first episode), as charged at the last
-        :meth:`decide`: the executed action's bound is charged when the next step is
-        decided, in the state it led to (:meth:`budget_at` tells the budget there
-        without charging; :meth:`score`, :meth:`action_mask` and the other queries never
-        charge).
+        Sub-environment 0's remaining budget (None before its first episode);
+        :meth:`budget_at` gives any sub-environment's.
     episode_bound : float or None
-        The bound in force for the current episode: ``max(delta, v(s_0))``.
+        The bound in force for sub-environment 0's episode: ``max(delta, v(s_0))``.
+    overdrafts : int
+        Steps whose executed action did not fit the budget (possible only when an
+        environment mask removed every fitting action): the guarantee then lapses.
     """
 
-    episodic = True
+    episode_attributes = (*StatefulShield.episode_attributes, "_bounds")
 
     def __init__(self, mdp: Any, delta: float, *, fallback: str | Fallback = "best",
                  tol: float = TOLERANCE, when_none_permitted: NonePermittedSpec = LEAST_RISKY):
@@ -125,23 +128,17 @@ class RiskBudgetShield(Shield):
             raise InvalidInputError("a risk budget needs the unbounded analysis "
                                     "(horizon=None): a step's risk must cover the rest "
                                     "of the episode")
-        super().__init__(predictor, threshold=1.0, fallback=fallback, precompute=False,
+        # threshold 1: the predictor's rule permits every valid bound; the budget
+        # restricts (restrict), so the table is the bounds' and decisions stay lookups.
+        super().__init__(predictor, threshold=1.0, fallback=fallback,
                          when_none_permitted=when_none_permitted)
         self.delta = check_probability(delta, "delta")
-        self._q = predictor.risk_table_
-        self._v = predictor.state_risk_
-        self._available = predictor.available_
-        self._q_rows = self._q.tolist()
-        self._v_list = self._v.tolist()
-        self._available_rows = np.asarray(self._available, dtype=bool).tolist()
+        self._q_rows = predictor.risk_table_.tolist()
+        self._v_list = predictor.state_risk_.tolist()
+        self._available_rows = np.asarray(predictor.available_, dtype=bool).tolist()
         self._n_states = len(self._q_rows)
-        self._n_actions = self._q.shape[1]
-        self.budget: float | None = None
-        self.episode_bound: float | None = None
-        #: Steps whose executed action did not fit the budget (possible only when an
-        #: environment mask removed every fitting action): the guarantee then lapses.
+        self._bounds: dict[int, float] = {}
         self.overdrafts = 0
-        self._pending: tuple[int, int] | None = None
 
     def _index(self, observation: Any) -> int:
         if ((observation.__class__ is int or isinstance(observation, np.integer))
@@ -149,117 +146,50 @@ class RiskBudgetShield(Shield):
             return int(observation)
         return int(self.features(observation)[0])  # type: ignore[misc]  # checks it
 
+    # ------------------------------------------------------------------ the memory
+    def initial_memory(self, observation: Any) -> float:
+        """``max(delta, v(s_0))``: the budget of an episode that starts in ``s_0``."""
+        return max(self.delta, self._v_list[self._index(observation)])
+
     def start_episode(self, observation: Any, *, env: int = 0) -> None:
+        """Start sub-environment ``env``'s episode with the budget ``max(delta, v(s_0))``."""
+        super().start_episode(observation, env=env)
+        self._bounds[env] = self.memory(env)
+
+    def next_memory(self, memory: float, observation: Any, action: int,
+                    next_observation: Any, info: Any) -> float:
+        """``min(1, v(s') + b - q(s, a))``, counting an overdraft (``b < q(s, a)``)."""
+        slack = memory - self._q_rows[self._index(observation)][action]
+        if slack < 0.0:
+            self.overdrafts += 1
+            slack = 0.0
+        return min(1.0, self._v_list[self._index(next_observation)] + slack)
+
+    def restrict(self, memory: float, observation: Any, row: Row) -> np.ndarray:
+        """The available actions whose bound fits the budget ``memory``."""
         s = self._index(observation)
-        self.episode_bound = self.budget = max(self.delta, self._v_list[s])
-        self._pending = None
+        return self._scorer.mask_of([q <= memory and ok for q, ok in
+                                     zip(self._q_rows[s], self._available_rows[s],
+                                         strict=True)])
 
-    def _next_budget(self, s: int) -> tuple[float, bool]:
-        """The budget in ``s`` after the pending step into ``s`` (if any), and whether
-        that step overdrew; changes nothing."""
-        budget = self._require_budget()
-        if self._pending is None:
-            return budget, False
-        prev, action = self._pending
-        slack = budget - self._q_rows[prev][action]
-        return min(1.0, self._v_list[s] + max(slack, 0.0)), slack < 0.0
+    # ------------------------------------------------------------------ reading it
+    @property
+    def budget(self) -> float | None:
+        """Sub-environment 0's remaining budget (None before its first episode)."""
+        return self._memories.get(0)
 
-    def _budget_at(self, s: int) -> float:
-        """The budget in ``s``, charging the pending step into ``s`` (decisions only):
-        :meth:`_next_budget`'s update, inlined (this runs at every step)."""
-        budget = self._require_budget()
-        if self._pending is not None:
-            prev, action = self._pending
-            self._pending = None
-            slack = budget - self._q_rows[prev][action]
-            if slack < 0.0:
-                self.overdrafts += 1
-                slack = 0.0
-            self.budget = budget = min(1.0, self._v_list[s] + slack)
-        return budget
+    @property
+    def episode_bound(self) -> float | None:
+        """The bound in force for sub-environment 0's episode."""
+        return self._bounds.get(0)
 
-    def budget_at(self, observation: Any) -> float:
-        """The budget :meth:`decide` would use in ``observation``.
-
-        Pure: the last decided step's charge ``min(1, v(s') + b - q(s, a))`` is computed
-        for ``s' = observation`` but applied only by the next :meth:`decide`, as
-        :meth:`score`, :meth:`risk`, :meth:`action_mask`, :meth:`safe_actions` and
-        :meth:`score_observations` apply nothing either.
-
-        Parameters
-        ----------
-        observation : int or observation
-            A state index (or an observation the feature map turns into one).
+    def budget_at(self, observation: Any = None, *, env: int = 0) -> float:
+        """The budget a decision in sub-environment ``env`` uses (``observation`` is
+        accepted for the old signature and ignored: the budget is charged by
+        :meth:`observe`, so it no longer depends on where the next decision is).
 
         Returns
         -------
         float in [0, 1]
         """
-        return self._next_budget(self._index(observation))[0]
-
-    def _mask(self, s: int, budget: float) -> np.ndarray:
-        """The actions of ``s`` that fit ``budget`` (read-only, shared between equal masks)."""
-        return self._scorer.mask_of([q <= budget and ok for q, ok in
-                                     zip(self._q_rows[s], self._available_rows[s],
-                                         strict=True)])
-
-    def _score(self, observation: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Risk bounds and the actions that fit the budget :meth:`decide` would use
-        (:meth:`budget_at`); charges nothing."""
-        s = self._index(observation)
-        return self._q[s], self._mask(s, self._next_budget(s)[0])
-
-    def decide(self, state: Any, action: int, preferences: Any = None,
-               action_mask: Any = None) -> Decision:
-        """As :meth:`Shield.decide`, against the remaining budget; the executed action's
-        bound is charged to the budget at the next decision."""
-        if action.__class__ is not int or not 0 <= action < self._n_actions:
-            self._check_action(action)
-        s = self._index(state)
-        mask = self._mask(s, self._budget_at(s))
-        risk = self._q[s]
-        if action_mask is not None:
-            mask = mask & self._check_mask(action_mask)
-        if mask[action]:
-            self._stats.decisions += 1
-            decision = make_decision(int(action), int(action), risk, mask, False, False)
-        else:
-            decision = self._replacer.replace(
-                state, int(action), risk, mask, preferences,
-                None if action_mask is None else self._check_mask(action_mask),
-                self._q_rows[s])
-        self._pending = (s, decision.action)
-        return decision
-
-    def decide_scored(self, state: Any, action: int, risk: np.ndarray, permitted: np.ndarray,
-                      preferences: Any = None, action_mask: Any = None) -> Decision:
-        """:meth:`decide` where ``permitted`` may remove permissions further; the executed
-        action is charged to the budget like any other."""
-        mask = np.asarray(permitted, dtype=bool)
-        if action_mask is not None:
-            mask = mask & self._check_mask(action_mask)
-        return self.decide(state, action, preferences, mask)
-
-    def score_observations(self, observations: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Risk bounds and the actions that fit the budget :meth:`decide` would use in
-        each observation (:meth:`budget_at`, as :meth:`score`); charges nothing."""
-        self._require_budget()
-        index = [self._index(obs) for obs in observations]
-        budgets = np.array([self._next_budget(s)[0] for s in index], dtype=np.float64)
-        risk = self._q[index].reshape(-1, self._n_actions)
-        return risk, (risk <= budgets[:, None]) & self._available[index].reshape(risk.shape)
-
-    def score_batch(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`score_observations` of encoded states (one state index per row)."""
-        return self.score_observations(self._scorer.encode_batch(states)[:, 0].astype(int))
-
-    def _require_budget(self) -> float:
-        if self.budget is None:
-            raise InvalidInputError("call start_episode(first observation) before the "
-                                    "first decision of an episode")
-        return self.budget
-
-    def decide_batch(self, *args: Any, **kwargs: Any) -> NoReturn:
-        """Not available: a budget follows one episode (use :meth:`decide` per step)."""
-        raise InvalidInputError("a RiskBudgetShield decides one episode's steps in order; "
-                                "decide_batch would mix episodes")
+        return float(self.memory(env))

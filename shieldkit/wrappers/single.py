@@ -14,9 +14,9 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from shieldkit.decision import Decision
 from shieldkit.errors import InvalidInputError
 from shieldkit.shield import Shield
+from shieldkit.shield.decision import Decision
 from shieldkit.wrappers._common import (
     PreferenceSource,
     UnsafePredicate,
@@ -119,17 +119,12 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                      "(state, action, next_state, reward) -> bool")
         self.preferences = check_callable(preferences, "preferences",
                                           "observation -> array (n_actions,)")
-        self._decide = shield.decide
         # Asked only when a proposal is blocked and the fallback reads preferences: a
         # learner's preferences (a forward pass of its network) cost far more than a gate.
-        # An episodic shield (a risk budget) folds its own state into the decision, which
-        # the scored shortcut below does not reproduce: it is always asked directly.
-        self._source = (preferences if shield.fallback.uses_preferences
-                        and not shield.episodic else None)
-        self._always = preferences if shield.episodic else None
+        self._source = preferences if shield.fallback.uses_preferences else None
         # action_masks() scores a live shield's observation; the step that follows reuses
         # that scoring (one predictor call, and a failing predictor counted once).
-        self._reuse_scores = not (shield.episodic or shield.is_precomputed)
+        self._reuse_scores = not shield.is_precomputed
         self._scored: tuple[Any, np.ndarray, np.ndarray] | None = None
         self._n_actions = shield.n_actions
         self._obs: Any = None
@@ -159,6 +154,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._scored = None
         executed = decision.action
         next_obs, reward, terminated, truncated, info = self.env.step(executed)
+        self.shield.observe(obs, executed, next_obs, info=info)
         info["shield"] = {"proposed": decision.proposed, "executed": executed,
                           "risk": decision.risk, "intervened": decision.overridden,
                           "no_safe_action": decision.no_safe_action}
@@ -170,27 +166,21 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return next_obs, reward, terminated, truncated, info
 
     def _gate(self, obs: Any, action: Any) -> Decision:
-        """The shield's decision on ``action`` in ``obs``. The learner's preferences are
-        asked for only when the proposal is blocked (the decision is the same as with
-        them always given: a permitted proposal never reads them)."""
-        source, mask, scored = self._source, self._env_mask, self._scored
-        if scored is not None and scored[0] is obs and _is_index(action, self._n_actions):
-            risk, permitted = scored[1], scored[2]
-        elif source is None:
-            prefs = None if self._always is None else self._always(obs)
-            return self._decide(obs, action, prefs, mask)
-        elif not _is_index(action, self._n_actions):
-            return self._decide(obs, action, source(obs), mask)  # decide raises the error
-        else:
-            risk, permitted = self.shield.score(obs)
-        shield = self.shield
-        if source is None:
-            return shield.decide_scored(obs, action, risk, permitted, None, mask)
+        """The shield's decision on ``action`` in ``obs``, reusing the scoring of
+        ``action_masks()`` when there was one. The learner's preferences are asked for
+        only when the proposal is blocked (the decision is the same as with them always
+        given: a permitted proposal never reads them)."""
+        shield, source, mask, scored = self.shield, self._source, self._env_mask, self._scored
+        scores = scored[1:] if scored is not None and scored[0] is obs else None
+        if source is None or not _is_index(action, self._n_actions):
+            return shield.decide(obs, action, action_mask=mask, scores=scores,
+                                 preferences=None if source is None else source(obs))
+        risk_permitted = shield.score(obs) if scores is None else scores
+        permitted = risk_permitted[1]
         passes = bool(permitted[action]) and (mask is None or bool(mask[action]))
-        prefs = None if passes else source(obs)
-        if shield.is_precomputed:  # the table lookup is faster than the scored path
-            return self._decide(obs, action, prefs, mask)
-        return shield.decide_scored(obs, action, risk, permitted, prefs, mask)
+        return shield.decide(obs, action, preferences=None if passes else source(obs),
+                             action_mask=mask,
+                             scores=None if shield.is_precomputed else risk_permitted)
 
     def action_masks(self) -> np.ndarray:
         """Boolean array (n_actions,): the actions the shield permits in the current

@@ -78,11 +78,6 @@ class VectorShieldWrapper(VectorWrapper):
                  preferences: PreferenceSource | None = None):
         super().__init__(env)
         self.shield = check_shield(shield, env.single_action_space, "VectorShieldWrapper")
-        if shield.episodic:
-            raise InvalidInputError(
-                f"shield == {shield!r} keeps per-episode state (shield.episodic): one shield "
-                f"cannot follow several episodes at once; use one ShieldWrapper per "
-                f"sub-environment (gymnasium.vector with a wrapper per env)")
         self.unsafe = check_callable(unsafe, "unsafe",
                                      "(state, action, next_state, reward) -> bool")
         self.preferences = check_callable(preferences, "preferences",
@@ -90,6 +85,7 @@ class VectorShieldWrapper(VectorWrapper):
         self.autoreset_mode = _autoreset_mode(env)
         n, k = self.num_envs, shield.n_actions
         self._n_actions = k
+        self._envs = np.arange(n)
         self._obs: Any = None
         self._autoreset = np.zeros(n, dtype=bool)
         self._env_mask = np.ones((n, k), dtype=bool)
@@ -134,14 +130,14 @@ class VectorShieldWrapper(VectorWrapper):
         n, k = self.num_envs, self._n_actions
         decided = self._decided()
         if decided is None:
-            risk, permitted = self.shield.score_observations(self._obs)
+            risk, permitted = self.shield.score_observations(self._obs, envs=self._envs)
         else:
             risk = np.full((n, k), np.nan)
             permitted = np.zeros((n, k), dtype=bool)
             rows = np.flatnonzero(decided)
             if len(rows):
                 risk[rows], permitted[rows] = self.shield.score_observations(
-                    [self._obs[i] for i in rows.tolist()])
+                    [observation_row(self._obs, i) for i in rows.tolist()], envs=rows)
         risk.setflags(write=False)
         permitted.setflags(write=False)
         self._scores = (risk, permitted)
@@ -159,8 +155,11 @@ class VectorShieldWrapper(VectorWrapper):
             self._autoreset[rows] = False
             self._update_env_mask(info, rows)
         else:
+            rows = np.ones(self.num_envs, dtype=bool)
             self._autoreset[:] = False
             self._update_env_mask(info)
+        for i in np.flatnonzero(rows).tolist():
+            self.shield.start_episode(observation_row(obs, i), env=i)
         self._obs = obs
         self._scores = None
         self._needs_reset = False
@@ -181,10 +180,12 @@ class VectorShieldWrapper(VectorWrapper):
         scores = self._score()
         batch = self.shield.decide_batch(
             obs, proposed, preferences=prefs, decided=decided, scores=scores,
-            action_masks=self._env_mask if self._has_env_mask else None)
+            action_masks=self._env_mask if self._has_env_mask else None, envs=self._envs)
         executed = batch.action
         autoreset = ~batch.decided
         next_obs, rewards, terminations, truncations, info = self.env.step(executed)
+        self._advance_shield(obs, executed, next_obs, info, autoreset,
+                             np.logical_or(terminations, truncations))
         info["shield"] = {"proposed": batch.proposed, "executed": executed,
                           "risk": scores[0], "intervened": batch.overridden,
                           "no_safe_action": batch.no_safe_action, "autoreset": autoreset}
@@ -201,6 +202,27 @@ class VectorShieldWrapper(VectorWrapper):
         self._update_env_mask(info)
         self._scores = None
         return next_obs, rewards, terminations, truncations, info
+
+    def _advance_shield(self, obs: Any, executed: np.ndarray, next_obs: Any,
+                        info: dict[str, Any], autoreset: np.ndarray, ended: np.ndarray
+                        ) -> None:
+        """The shield's episode contract per sub-environment: ``observe`` every decided
+        step (towards the final observation when the row reset in the same step), then
+        ``start_episode`` where a new episode began (an autoreset row under NEXT_STEP,
+        an ended row under SAME_STEP)."""
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        final_obs = info.get("final_obs") if same_step else None
+        for i in range(self.num_envs):
+            if autoreset[i]:
+                self.shield.start_episode(observation_row(next_obs, i), env=i)
+                continue
+            restarted = same_step and bool(ended[i])
+            after = (observation_row(final_obs, i) if restarted and final_obs is not None
+                     else observation_row(next_obs, i))
+            self.shield.observe(observation_row(obs, i), int(executed[i]), after,
+                                info=None, env=i)
+            if restarted:
+                self.shield.start_episode(observation_row(next_obs, i), env=i)
 
     def _final_values(self, info: dict[str, Any], key: str) -> None:
         """SAME_STEP: replace ``info[key]`` of ended rows (the reset's) by the final step's."""

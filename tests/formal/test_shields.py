@@ -89,7 +89,7 @@ def test_delta_shield_replaces_a_blocked_proposal_by_a_permitted_action():
     prefs = np.array([0.0, 1.0, 2.0, 3.0])
     for s in range(mdp.n_states):
         for a in range(4):
-            decision = shield.decide(s, a, prefs)
+            decision = shield.decide(s, a, preferences=prefs)
             if q[s, a] <= 0.05:
                 assert decision.action == a and not decision.overridden
             elif (q[s] <= 0.05).any():
@@ -189,7 +189,8 @@ def test_budget_starts_at_max_of_delta_and_the_start_risk():
 @pytest.mark.parametrize("name", ["lake", "cliff", "random"])
 def test_budget_updates_as_documented(name, delta):
     """On walks with arbitrary proposals: every executed action fits the budget, the
-    budget after a step to s' is min(1, v(s') + b - q(s, a)), and v(s') <= b <= 1."""
+    budget after a step to s' (observed) is min(1, v(s') + b - q(s, a)), v(s') <= b <= 1,
+    and questions in between charge nothing."""
     rng = np.random.default_rng(int(delta * 100))
     mdp = {"lake": lake, "cliff": cliff}.get(name, lambda: random_mdp(rng, 5, 3))()
     result = analyse(mdp)
@@ -213,11 +214,13 @@ def test_budget_updates_as_documented(name, delta):
             nxt = step_model(mdp, s, a, rng)
             if nxt >= mdp.n_states:
                 break
-            expected = min(1.0, v[nxt] + (budget - q[s, a]))
-            shield.action_mask(nxt)  # a question charges nothing: the next decide does
+            shield.action_mask(nxt)  # a question charges nothing: observe does
             assert shield.budget == budget
-            assert shield.budget_at(nxt) == pytest.approx(expected, abs=1e-15)
-            budget = shield.budget_at(nxt)
+            shield.observe(s, a, nxt)
+            expected = min(1.0, v[nxt] + (budget - q[s, a]))
+            assert shield.budget == pytest.approx(expected, abs=1e-15)
+            assert shield.budget_at() == shield.budget
+            budget = shield.budget
             assert 0.0 <= v[nxt] <= budget <= 1.0
             s = nxt
     assert shield.overdrafts == 0
@@ -235,27 +238,81 @@ def test_an_environment_mask_that_removes_every_fitting_action_overdrafts():
     nxt = next(iter(c for c in mdp.successors(s, decision.action) if c < 64))
     shield.action_mask(nxt)
     assert shield.overdrafts == 0  # a question charges nothing
-    assert shield.budget_at(nxt) == min(1.0, v[nxt])  # the slack is clamped at 0
-    shield.decide(nxt, 0)
+    shield.observe(s, decision.action, nxt)
     assert shield.overdrafts == 1
-    assert shield.budget == min(1.0, v[nxt])  # never negative
+    assert shield.budget == min(1.0, v[nxt])  # the slack is clamped at 0: never negative
 
 
-def test_budget_refuses_batches_vectors_and_horizons():
+def test_budget_refuses_a_second_decision_before_the_step_is_observed_and_a_horizon():
     mdp = lake()
     shield = RiskBudgetShield(mdp, 0.1)
+    with pytest.raises(InvalidInputError, match=r"env == 0 has no episode"):
+        shield.decide(0, 0)
     shield.start_episode(0)
-    with pytest.raises(InvalidInputError, match="decide_batch would mix episodes"):
-        shield.decide_batch([0, 1], [0, 0])
-    vector = gym.make_vec("FrozenLake-v1", num_envs=2, vectorization_mode="sync",
-                          map_name="8x8", is_slippery=True)
-    with pytest.raises(InvalidInputError, match="per-episode state"):
-        VectorShieldWrapper(vector, shield)
-    vector.close()
+    shield.decide(0, 0)
+    with pytest.raises(InvalidInputError, match="observe"):
+        shield.decide(0, 0)  # the budget would be stale: fail closed
+    with pytest.raises(InvalidInputError, match="observe"):
+        shield.decide_batch([0], [0])
+    shield.observe(0, 0, 0)
+    shield.decide(0, 1)
     with pytest.raises(InvalidInputError, match="horizon=None"):
         RiskBudgetShield(MDPRiskPredictor(mdp, 5), 0.1)
     with pytest.raises(InvalidInputError, match=r"delta == 1\.5"):
         RiskBudgetShield(mdp, 1.5)
+
+
+def test_budget_batches_keep_one_budget_per_sub_environment():
+    """decide_batch with one row per sub-environment makes the decisions of one shield
+    per sub-environment driven through the same steps."""
+    mdp = lake()
+    rng = np.random.default_rng(11)
+    n = 3
+    batch = RiskBudgetShield(mdp, 0.05)
+    singles = [RiskBudgetShield(mdp, 0.05) for _ in range(n)]
+    states = [0, 0, 0]
+    for i in range(n):
+        batch.start_episode(0, env=i)
+        singles[i].start_episode(0)
+    for _ in range(60):
+        proposals = rng.integers(4, size=n)
+        decided = batch.decide_batch(states, proposals)
+        for i in range(n):
+            alone = singles[i].decide(states[i], int(proposals[i]))
+            assert decided.action[i] == alone.action
+            np.testing.assert_array_equal(decided.permitted[i], alone.permitted)
+            nxt = step_model(mdp, states[i], alone.action, rng)
+            if nxt >= 64:
+                nxt = 0
+                batch.start_episode(0, env=i)
+                singles[i].start_episode(0)
+            else:
+                batch.observe(states[i], alone.action, nxt, env=i)
+                singles[i].observe(states[i], alone.action, nxt)
+            assert batch.budget_at(env=i) == singles[i].budget
+            states[i] = nxt
+
+
+def test_vector_wrapper_runs_a_budget_per_sub_environment():
+    """A vectorised FrozenLake under one RiskBudgetShield: every executed action fits
+    its own sub-environment's budget, as the per-env budget says."""
+    mdp = lake()
+    q = analyse(mdp).action_risk
+    vector = gym.make_vec("FrozenLake-v1", num_envs=2, vectorization_mode="sync",
+                          map_name="8x8", is_slippery=True)
+    shield = RiskBudgetShield(mdp, 0.05)
+    wrapped = VectorShieldWrapper(vector, shield)
+    obs, _ = wrapped.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        budgets = [shield.budget_at(env=i) for i in range(2)]
+        obs_before = obs
+        obs, *_, info = wrapped.step(rng.integers(4, size=2))
+        for i in range(2):
+            if not info["shield"]["autoreset"][i]:
+                assert q[obs_before[i], info["shield"]["executed"][i]] <= budgets[i] + 1e-12
+    assert shield.overdrafts == 0
+    wrapped.close()
 
 
 def test_budget_on_a_learned_interval_model():
@@ -276,9 +333,9 @@ def test_budget_on_a_learned_interval_model():
 class CountingBudget(RiskBudgetShield):
     """Records every start_episode call."""
 
-    def start_episode(self, observation):
+    def start_episode(self, observation, *, env=0):
         self.starts = [*getattr(self, "starts", []), int(observation)]
-        super().start_episode(observation)
+        super().start_episode(observation, env=env)
 
 
 def test_shield_wrapper_starts_every_episode():
@@ -321,13 +378,17 @@ def test_copies_keep_the_budget(clone):
         if nxt >= 64:
             shield.start_episode(0)
             nxt = 0
+        else:
+            shield.observe(s, a, nxt)
         s = nxt
     other = clone(shield)
     assert (other.budget, other.episode_bound, other.delta) == (
         shield.budget, shield.episode_bound, shield.delta)
     mine, theirs = shield.decide(s, 1), other.decide(s, 1)
     assert (mine.action, mine.overridden) == (theirs.action, theirs.overridden)
-    assert other.budget == shield.budget and other._pending == shield._pending
+    shield.observe(s, mine.action, s)
+    other.observe(s, theirs.action, s)
+    assert other.budget == shield.budget
     kept = shield.budget
     other.start_episode(18)
     assert shield.budget == kept and other.budget != kept  # independent from here on
@@ -345,24 +406,23 @@ def test_budget_batch_scores_agree_with_the_budget():
     np.testing.assert_array_equal(permitted[0], mask)  # got every action permitted
 
 
-def test_budget_decide_scored_charges_the_budget():
+def test_budget_decide_with_scores_is_charged_like_any_step():
     mdp = lake()
     q, v = analyse(mdp).action_risk, analyse(mdp).state_risk
     shield = RiskBudgetShield(mdp, 0.5)
-    shield.start_episode(0)
     s, a = 26, 1
     shield.start_episode(s)  # v(26) > 0; let the budget cover a risky action
     risk, permitted = shield.score(s)
     assert permitted[a] and q[s, a] > v[s]
-    shield.decide_scored(s, a, risk, permitted)
+    assert shield.decide(s, a, scores=(risk, permitted)).action == a
     nxt = next(c for c in mdp.successors(s, a) if c < 64)
-    shield.decide(nxt, 0)
+    shield.observe(s, a, nxt)
     assert shield.budget == pytest.approx(min(1.0, v[nxt] + 0.5 - q[s, a]))  # got 0.5
 
 
-def _walk_to_a_pending_step(shield, mdp, seed=None):
-    """Decide a step whose charge changes the mask of the state it leads to (the budget
-    there differs from the budget before); return that state (the charge is pending)."""
+def _walk_to_a_charging_step(shield, mdp):
+    """Start an episode in a state with a step whose charge changes the mask of the state
+    it leads to; return (state, action, next state)."""
     result = analyse(mdp)
     q, v = result.action_risk, result.state_risk
     for s in range(mdp.n_states):
@@ -372,21 +432,20 @@ def _walk_to_a_pending_step(shield, mdp, seed=None):
                 after = min(1.0, v[nxt] + budget - q[s, a])
                 if ((q[nxt] <= after) != (q[nxt] <= budget)).any():
                     shield.start_episode(s)
-                    shield.decide(s, a)
-                    return nxt
+                    return s, a, nxt
     raise AssertionError("no such step")
 
 
 def test_budget_queries_have_no_side_effects():
     """score, risk, action_mask, safe_actions, score_observations and budget_at charge
     nothing: asked twice they answer the same, the budget and the counters do not move,
-    and the next decide is the one a shield never asked would make."""
+    and the decisions are those of a shield never asked; observe charges."""
     mdp = lake()
     q = analyse(mdp).action_risk
     asked, fresh = RiskBudgetShield(mdp, 0.3), RiskBudgetShield(mdp, 0.3)
-    nxt = _walk_to_a_pending_step(asked, mdp)
-    assert _walk_to_a_pending_step(fresh, mdp) == nxt
-    before = (asked.budget, asked._pending, asked.overdrafts)
+    s, a, nxt = _walk_to_a_charging_step(asked, mdp)
+    assert _walk_to_a_charging_step(fresh, mdp) == (s, a, nxt)
+    before = (asked.budget, asked.overdrafts, asked.stats.as_dict())
     first = asked.score(nxt)
     for _ in range(2):
         risk, permitted = asked.score(nxt)
@@ -396,14 +455,15 @@ def test_budget_queries_have_no_side_effects():
         np.testing.assert_array_equal(asked.safe_actions(nxt), np.flatnonzero(first[1]))
         np.testing.assert_array_equal(asked.risk(nxt), first[0])
         np.testing.assert_array_equal(asked.score_observations([nxt])[1][0], first[1])
-        assert asked.budget_at(nxt) == asked.budget_at(nxt)
-    assert (asked.budget, asked._pending, asked.overdrafts) == before
-    np.testing.assert_array_equal(first[1], q[nxt] <= asked.budget_at(nxt))
+        assert asked.budget_at() == asked.budget_at()
+    assert (asked.budget, asked.overdrafts, asked.stats.as_dict()) == before
+    np.testing.assert_array_equal(first[1], q[nxt] <= asked.budget)
+    for shield in (asked, fresh):
+        shield.decide(s, a)
+        shield.observe(s, a, nxt)
+    assert asked.budget == fresh.budget != before[0]  # observe charged the step
     for proposal in range(4):  # the same decisions as the shield never asked
         mine, theirs = copy.copy(asked).decide(nxt, proposal), copy.copy(fresh).decide(
             nxt, proposal)
         assert (mine.action, mine.overridden) == (theirs.action, theirs.overridden)
         np.testing.assert_array_equal(mine.permitted, theirs.permitted)
-    decision = asked.decide(nxt, 0)
-    np.testing.assert_array_equal(decision.permitted, first[1])  # score said what decide does
-    assert asked.budget == fresh.budget_at(nxt) != before[0]  # decide charged the step

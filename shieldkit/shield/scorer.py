@@ -2,7 +2,8 @@
 
 A :class:`Scorer` turns an observation into the predictor's state (through the feature
 map), asks the predictor for the risk of every action, and applies the permission rule
-(:mod:`shieldkit.decision`). A predictor that raises, or breaks the output contract that
+(:mod:`shieldkit.shield.decision`); :meth:`Scorer.row` gives the :class:`~shieldkit.shield.rows.Row`
+a decision reads. A predictor that raises, or breaks the output contract that
 :meth:`~shieldkit.predictors.EffectPredictor.predict_proba` checks (not a numpy array of
 the expected shape and a real dtype, :func:`~shieldkit.predictors.base.output_problem`;
 or NaN, or outside [0, 1]), permits nothing there and is counted in
@@ -17,10 +18,11 @@ from typing import Any
 import numpy as np
 
 from shieldkit._validation import check_states
-from shieldkit.decision import ShieldStats, permitted, valid_risk
 from shieldkit.errors import BackendContractError, InvalidInputError
 from shieldkit.features import FeatureMap
 from shieldkit.predictors.base import EffectPredictor, output_problem
+from shieldkit.shield.decision import ShieldStats, permitted, valid_risk
+from shieldkit.shield.rows import Row, readonly
 
 #: Up to this many actions a state's risks are checked as Python floats (measured: a few
 #: numpy calls on a 4-vector cost ~3 µs, the same in Python ~0.5 µs).
@@ -53,12 +55,6 @@ def check_mask(action_mask: Any, n_actions: int) -> np.ndarray:
     return mask
 
 
-def readonly(array: np.ndarray) -> np.ndarray:
-    """``array``, made read-only."""
-    array.setflags(write=False)
-    return array
-
-
 class Scorer:
     """Risk and permitted actions of observations, for one predictor and threshold.
 
@@ -82,7 +78,9 @@ class Scorer:
         self.n_features = predictor.n_features_in_
         self._state_shape = (self.n_features,)
         self.all_permitted = readonly(np.ones(self.n_actions, dtype=bool))
+        self.every_action = tuple(range(self.n_actions))
         self._masks: dict[tuple[bool, ...], np.ndarray] = {}
+        self._candidates: dict[bytes, tuple[int, ...]] = {}
 
     def encode(self, observation: Any) -> np.ndarray:
         """The predictor's state of one observation, float64 of shape (n_features,)."""
@@ -108,6 +106,30 @@ class Scorer:
             mask = self._masks[key] = readonly(np.array(flags, dtype=bool))
         return mask
 
+    def candidates_of(self, mask: np.ndarray) -> tuple[int, ...]:
+        """The indices where ``mask`` (bool, (n_actions,)) is True, ascending; computed
+        once per distinct mask."""
+        key = mask.tobytes()
+        candidates = self._candidates.get(key)
+        if candidates is None:
+            candidates = self._candidates[key] = tuple(np.flatnonzero(mask).tolist())
+        return candidates
+
+    def row(self, state: np.ndarray, available: np.ndarray | None = None) -> Row:
+        """The live row of one encoded state (shape (n_features,)): :meth:`score` within
+        the environment's ``available`` actions (bool, (n_actions,), or None: all)."""
+        risk, mask, values = self.score(state)
+        return self.row_of(risk, mask, available, values)
+
+    def row_of(self, risk: np.ndarray, mask: np.ndarray, available: np.ndarray | None,
+               values: list[float] | None = None) -> Row:
+        """A live row of risks already scored (``mask``: what the rule permits)."""
+        if available is None:
+            return Row(risk, mask, self.candidates_of(mask), self.every_action, values)
+        mask = readonly(mask & available)
+        return Row(risk, mask, self.candidates_of(mask), self.candidates_of(available),
+                   values)
+
     def score(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[float] | None]:
         """Risk (n_actions,), permitted mask (read-only, (n_actions,)) and, for at most
         :data:`FEW_ACTIONS` actions, the risks as Python floats, of one encoded state."""
@@ -118,13 +140,13 @@ class Scorer:
                     or risk.shape != (k,)):
                 risk = checked_output(risk, (k,))  # raises if a list, (k, 1), ...
         except Exception:  # fail closed on any predictor failure
-            self.stats.predictor_failures += 1
+            self.stats.record_failures()
             return np.full(k, np.nan), self.mask_of([False] * k), [_NAN] * k
         threshold = self.threshold
         if k > FEW_ACTIONS:
             valid = valid_risk(risk)
             if not valid.all():
-                self.stats.predictor_failures += 1
+                self.stats.record_failures()
                 risk = np.where(valid, risk, np.nan)
             return risk, readonly(permitted(risk, threshold)), None
         values = risk.tolist()
@@ -133,7 +155,7 @@ class Scorer:
         if total == total and low >= 0.0 and high <= threshold:
             return risk, self.all_permitted, values
         if not (total == total and low >= 0.0 and high <= 1.0):
-            self.stats.predictor_failures += 1
+            self.stats.record_failures()
             values = [v if 0.0 <= v <= 1.0 else _NAN for v in values]
             risk = np.array(values)
         return risk, self.mask_of([0.0 <= v <= threshold for v in values]), values
@@ -159,11 +181,11 @@ class Scorer:
                 np.repeat(states, k, axis=0), np.tile(np.arange(k), n))
             risk = checked_output(risk, (n * k,)).reshape(n, k)
         except Exception:  # fail closed on any predictor failure
-            self.stats.predictor_failures += n
+            self.stats.record_failures(n)
             return np.full((n, k), np.nan), np.zeros((n, k), dtype=bool)
         valid = valid_risk(risk)
         if not valid.all():
-            self.stats.predictor_failures += int((~valid).any(axis=1).sum())
+            self.stats.record_failures(int((~valid).any(axis=1).sum()))
             risk = np.where(valid, risk, np.nan)
         return risk, permitted(risk, self.threshold)
 
