@@ -14,18 +14,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from properties._checkers import known_unsafe_never_permitted
 from shieldkit import Shield
 from shieldkit.envs.cliff_walking import GridFeatures
-from shieldkit.testing import assert_never_permits, check_never_permits, unsafe_pairs
-
-
-def known_unsafe_never_permitted(shield: Shield, pairs: list) -> None:
-    """The property: ``shield`` permits none of ``pairs`` (the unsafe pairs of its
-    training data), checked exhaustively and under Hypothesis (which shrinks a failure to
-    the first offending pair)."""
-    assert pairs, "the training data has no unsafe transition: the property is vacuous"
-    assert_never_permits(shield, pairs)
-    check_never_permits(shield, pairs)
+from shieldkit.testing import assert_never_permits, unsafe_pairs
 
 
 @pytest.mark.parametrize("through", ["features", "observations"])

@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from hypothesis import given
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 from scipy.optimize import linprog
 
 from properties._helpers import FAILS, no_shrink_settings, record
@@ -54,8 +55,8 @@ def counts_tables(draw: Any) -> TransitionCounts:
             cols = draw(st.lists(st.integers(0, n + 1), min_size=1, max_size=4,
                                  unique=True))  # its observed outcomes
             big = draw(st.booleans())  # many visits or few
-            table[row, cols] = draw(st.lists(st.integers(1, 500 if big else 12),
-                                             min_size=len(cols), max_size=len(cols)))
+            table[row, cols] = draw(arrays(np.int64, len(cols),
+                                           elements=st.integers(1, 500 if big else 12)))
     return TransitionCounts(n, k, sp.csr_matrix(table))
 
 
@@ -105,9 +106,8 @@ def worst_case_is_the_lp(step: Callable[[ConfidenceRegion, np.ndarray], np.ndarr
     def check(counts: TransitionCounts, data: Any) -> None:
         region = counts.region(data.draw(st.sampled_from([0.01, 0.3]), label="alpha"))
         m = counts.n_states + 2
-        values = np.array(data.draw(st.lists(st.sampled_from([0.0, 0.25, 0.5, 1.0]) |
-                                             st.floats(0, 1), min_size=m, max_size=m),
-                                    label="values"))
+        values = data.draw(arrays(np.float64, m, elements=st.sampled_from(
+            [0.0, 0.25, 0.5, 1.0]) | st.floats(0, 1)), label="values")
         values[m - 2], values[m - 1] = 1.0, 0.0
         q = step(region, values)
         for row in range(region.n_rows):

@@ -249,11 +249,11 @@ def discretisers(draw: Any) -> Boxes:
     """1-3 variables, ranges with round or arbitrary ends, 1-8 bins, some wrapped."""
     d = draw(st.integers(1, 3))
     ends = st.integers(-40, 40).map(lambda i: i / 4) | st.floats(-10.0, 10.0)
-    low = np.array([draw(ends) for _ in range(d)])
-    width = np.array([draw(st.sampled_from([0.5, 1.0, 2 * math.pi]) | st.floats(0.1, 10.0))
-                      for _ in range(d)])
-    bins = [draw(st.integers(1, 8)) for _ in range(d)]
-    wrap = [draw(st.booleans()) for _ in range(d)]
+    low = draw(arrays(np.float64, d, elements=ends))
+    width = draw(arrays(np.float64, d, elements=st.sampled_from([0.5, 1.0, 2 * math.pi])
+                        | st.floats(0.1, 10.0)))
+    bins = draw(arrays(np.int64, d, elements=st.integers(1, 8)))
+    wrap = draw(arrays(np.bool_, d))
     return Boxes(low, low + width, bins, wrap)
 
 

@@ -7,7 +7,6 @@ property vacuous, its test here turns red.
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 
@@ -17,14 +16,14 @@ from hypothesis import HealthCheck, Phase
 from hypothesis import settings as hypothesis_settings
 from hypothesis.stateful import run_state_machine_as_test
 
-from properties._helpers import ShiftedCliffModel, decision_cells
-from properties.test_known_unsafe import known_unsafe_never_permitted
-from properties.test_oracle_exact import (
+from properties._checkers import (
     cartpole_oracle_exact,
     cartpole_oracle_shield,
     cliff_oracle_exact,
     cliff_oracle_shield,
+    known_unsafe_never_permitted,
 )
+from properties._helpers import ShiftedCliffModel, decision_cells
 from properties.test_shield_properties import (
     deterministic_fit,
     deterministic_random_fallback,
@@ -43,9 +42,9 @@ from shieldkit import (
     RandomPermitted,
     Shield,
 )
-from shieldkit._replacement import Replacer
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, GridFeatures
-from shieldkit.predictors.known_unsafe import KnownUnsafePairs
+from shieldkit.shield.replacer import Replacer
+from shieldkit.shield.rows import readonly
 from shieldkit.testing import unsafe_pairs
 
 #: What a failing Hypothesis property raises: the assertion, or several of them.
@@ -57,29 +56,21 @@ NO_SHRINK = hypothesis_settings(phases=[Phase.explicit, Phase.reuse, Phase.gener
 
 
 # --------------------------------------------------------------------------- known unsafe
-def forget_one_pair(table: LookupTablePredictor, cell: int, action: int
+def forget_one_pair(table: LookupTablePredictor, data: tuple, cell: int, action: int
                     ) -> LookupTablePredictor:
-    """Defect: a table that forgets one unsafe (cell, action): its cell row says safe and
-    the pair is gone from the remembered known-unsafe pairs."""
-    broken = copy.deepcopy(table)
-    row = int(np.searchsorted(broken.cell_ids_, cell))
-    values = broken.table_.copy()
-    values[row, action] = 0.0
-    broken.table_ = values
-    broken._build_lookup()
-    known = broken.known_unsafe_
-    states, masks = known.states.copy(), known.masks.copy()
-    masks[np.flatnonzero(states[:, 0] == cell), action] = False
-    rows, actions = np.nonzero(masks)
-    broken.known_unsafe_ = KnownUnsafePairs(states[rows], actions, known.n_actions)
-    return broken
+    """Defect: a table that forgets one unsafe (cell, action): ``table``'s parameters
+    fitted on ``data`` (cells, actions, unsafe) with that pair's labels read as safe, so
+    its cell row says safe and the pair is not among the remembered known-unsafe pairs."""
+    cells, actions, unsafe = data
+    forgotten = unsafe & ~((cells == cell) & (actions == action))
+    return LookupTablePredictor(**table.get_params()).fit(cells[:, None], actions, forgotten)
 
 
 def test_known_unsafe_catches_a_table_that_forgets_a_pair(cliff6_data, cliff_table):
     cells, actions, unsafe = cliff6_data
     pairs = unsafe_pairs(cells[:, None], actions, unsafe)
     (cell,), action = pairs[-1]
-    shield = Shield(forget_one_pair(cliff_table, int(cell), action))
+    shield = Shield(forget_one_pair(cliff_table, cliff6_data, int(cell), action))
     with pytest.raises(FAILS, match=r"permits 1 of \d+ "):
         known_unsafe_never_permitted(shield, pairs)
 
@@ -92,7 +83,7 @@ def test_known_unsafe_hypothesis_path_alone_catches_the_forgotten_pair(cliff6_da
     cells, actions, unsafe = cliff6_data
     pairs = unsafe_pairs(cells[:, None], actions, unsafe)
     (cell,), action = pairs[0]
-    shield = Shield(forget_one_pair(cliff_table, int(cell), action))
+    shield = Shield(forget_one_pair(cliff_table, cliff6_data, int(cell), action))
     with pytest.raises(FAILS, match=rf"state \[{int(cell)}\] action {action}"):
         check_never_permits(shield, pairs)
 
@@ -142,10 +133,10 @@ def test_shielded_run_catches_a_cartpole_oracle_with_the_wrong_angle():
 class WrongWayShield(Shield):
     """Defect: the threshold compared the wrong way (permitted iff risk >= threshold)."""
 
-    def _score(self, observation):
-        state = self._scorer.encode(observation)
-        risk = np.asarray(self.predictor.risk_unchecked(state), float)
-        return risk, risk >= self.threshold
+    def _row(self, observation, action_mask, scores, env):
+        risk = np.asarray(self.predictor.risk_unchecked(self._scorer.encode(observation)),
+                          float)
+        return self._scorer.row_of(readonly(risk), readonly(risk >= self.threshold), None)
 
 
 def test_threshold_monotonicity_catches_a_reversed_comparison():
@@ -166,10 +157,10 @@ class IgnoresMask(BestPreferred):
 class TrustingReplacer(Replacer):
     """Defect: the fallback's answer is executed without re-checking it."""
 
-    def answer(self, state, proposed, risk, mask, preferences, candidates, values):
+    def ask_fallback(self, row, state, proposed, preferences, candidates):
         prefs = None if preferences is None else np.asarray(preferences, dtype=float)
         try:
-            return self.fallback.choose(state, proposed, risk, mask, prefs)
+            return self.fallback.choose(state, proposed, row.risk, row.permitted, prefs)
         except Exception:  # the defect keeps the proposal
             return proposed
 
@@ -180,6 +171,7 @@ class TrustingShield(Shield):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._replacer = TrustingReplacer(self.fallback, self.n_actions, self.stats)
+        self._table = None  # every decision through the trusting replacer
 
 
 def test_fallback_property_catches_a_fallback_ignoring_the_mask():
@@ -197,13 +189,15 @@ class FailOpenShield(Shield):
     """Defect: fail open -- NaN compares as "not above the threshold", and a raising
     predictor permits everything (what tempestpy-style shields do for unknown states)."""
 
-    def _score(self, observation):
+    def _row(self, observation, action_mask, scores, env):
         try:
             state = self._scorer.encode(observation)
             risk = np.asarray(self.predictor.risk_unchecked(state), float)
         except Exception:  # the planted defect
-            return np.zeros(self.n_actions), np.ones(self.n_actions, dtype=bool)
-        return risk, ~(risk > self.threshold)
+            risk, allowed = np.zeros(self.n_actions), np.ones(self.n_actions, dtype=bool)
+        else:
+            allowed = ~(risk > self.threshold)
+        return self._scorer.row_of(readonly(risk), readonly(allowed), None)
 
 
 def test_fail_closed_catches_a_fail_open_shield():

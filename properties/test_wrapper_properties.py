@@ -53,6 +53,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, VectorWrapper
 from hypothesis import settings as hypothesis_settings
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 from hypothesis.stateful import (
     RuleBasedStateMachine,
     initialize,
@@ -311,7 +312,8 @@ def single_machine(case: EnvCase, wrapper_cls: type[ShieldWrapper] = ShieldWrapp
 
         def _step(self, action: int, from_mask: bool) -> None:
             prefs = None if self.table is None else self.table[self.obs]
-            expected = self.reference.decide(self.obs, action, prefs, action_mask=self.mask)
+            expected = self.reference.decide(self.obs, action, preferences=prefs,
+                                             action_mask=self.mask)
             obs, reward, terminated, truncated, info = self.env.step(action)
             report = info["shield"]
             executed = report["executed"]
@@ -433,8 +435,8 @@ def vector_machine(case: EnvCase, mode: AutoresetMode,
             assert [int(o) for o in obs] == self.obs
             self.ended[rows] = False
 
-        @rule(actions=st.lists(st.integers(0, n_actions - 1), min_size=n, max_size=n))
-        def step(self, actions: list[int]) -> None:
+        @rule(actions=arrays(np.int64, n, elements=st.integers(0, n_actions - 1)))
+        def step(self, actions: np.ndarray) -> None:
             """Propose any actions."""
             self._reset_ended()
             self._step(actions, from_mask=False)
@@ -453,7 +455,8 @@ def vector_machine(case: EnvCase, mode: AutoresetMode,
 
         def _step(self, actions: list[int], from_mask: bool) -> None:
             expected = [None if self.pending[i] else self.reference.decide(
-                self.obs[i], actions[i], None if self.table is None else self.table[self.obs[i]],
+                self.obs[i], actions[i],
+                preferences=None if self.table is None else self.table[self.obs[i]],
                 action_mask=self.masks[i]) for i in range(n)]
             obs, rewards, terms, truncs, info = self.env.step(np.array(actions, np.int64))
             report, cost = info["shield"], np.asarray(info["cost"])
@@ -531,8 +534,8 @@ def vector_machine(case: EnvCase, mode: AutoresetMode,
         return VectorRun
 
     class DisabledRun(VectorRun):
-        @rule(rows=st.lists(st.booleans(), min_size=n, max_size=n))
-        def reset_some(self, rows: list[bool]) -> None:
+        @rule(rows=arrays(np.bool_, n))
+        def reset_some(self, rows: np.ndarray) -> None:
             """DISABLED: reset any rows (the last one if none is drawn), ended or not, in
             mid-episode."""
             mask = np.array(rows)
@@ -639,11 +642,8 @@ class ExecutesTheProposal(ShieldWrapper):
 class ReportsTheProposal(ShieldWrapper):
     """Defect: executes (and reports) the proposal, whatever the shield decides."""
 
-    def __init__(self, env, shield, **kwargs):
-        super().__init__(env, shield, **kwargs)
-        decide = self._decide
-        self._decide = lambda obs, action, prefs, mask: decide(obs, action, prefs, mask)._replace(
-            action=action)
+    def _gate(self, obs, action):  # the wrapper's one decision per step
+        return super()._gate(obs, action)._replace(action=action)
 
 
 class _VectorStepsTheProposal(VectorWrapper):

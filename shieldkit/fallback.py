@@ -12,6 +12,7 @@ wrappers' masks) calls the helpers of this module, so each rule is written once.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
@@ -152,7 +153,9 @@ class Fallback(ABC):
 class BestPreferred(Fallback):
     """The paper's "alternative action": the most preferred (highest-Q) permitted action.
 
-    Ties go to the lowest index. Without preferences, the least risky permitted action.
+    Ties go to the lowest index; a NaN preference counts as -inf (so when no permitted
+    preference is a number, the first permitted action). Without preferences, the least
+    risky permitted action.
     """
 
     name = "best"
@@ -161,16 +164,18 @@ class BestPreferred(Fallback):
 
     def choose(self, state: Any, proposed: int, risk: np.ndarray, permitted: np.ndarray,
                preferences: np.ndarray | None) -> int:
-        if preferences is None:
+        candidates = np.flatnonzero(permitted)
+        if preferences is None or not len(candidates):
             return least_risky(risk, permitted)
-        return int(np.argmax(np.where(permitted, preferences, -np.inf)))
+        values = np.asarray(preferences, dtype=np.float64)[candidates]
+        return int(candidates[np.argmax(np.where(np.isnan(values), -np.inf, values))])
 
     def choose_fast(self, proposed: int, candidates: Sequence[int], risk: Sequence[float],
                     preferences: Sequence[float] | None) -> int:
         if preferences is None:
             return min(candidates, key=risk.__getitem__)  # the first of equal minima
         best = candidates[0]
-        best_value = preferences[best]
+        best_value = -math.inf
         for action in candidates:  # ascending, strict ">": ties keep the lowest index
             value = preferences[action]
             if value > best_value:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from shieldkit.discretize import Boxes
 from shieldkit.errors import InvalidInputError
@@ -24,13 +25,12 @@ def test_paper_preset_has_720_cells():
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.tuples(finite, finite, finite, finite), min_size=1, max_size=20))
+@given(arrays(np.float64, st.tuples(st.integers(1, 20), st.just(4)), elements=finite))
 def test_cell_and_cells_agree(states):
     boxes = Boxes.paper_cartpole()
-    arr = np.array(states, dtype=np.float64)
-    batch = boxes.cells(arr)
+    batch = boxes.cells(states)
     assert batch.dtype == np.int64
-    assert batch.tolist() == [boxes.cell(s) for s in arr]
+    assert batch.tolist() == [boxes.cell(s) for s in states]
     assert ((batch >= 0) & (batch < boxes.n_cells)).all()
 
 

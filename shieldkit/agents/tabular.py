@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from shieldkit._seeding import UniformStream
+from shieldkit._seeding import UniformStream, check_random_state
 from shieldkit._validation import check_choice, check_int, check_probability
 from shieldkit.errors import InvalidInputError
 
@@ -60,9 +60,11 @@ class TabularAgent:
                  seed: int | np.random.Generator | None = None):
         self.n_states = check_int(n_states, "n_states", min_value=1)
         self.n_actions = check_int(n_actions, "n_actions", min_value=1)
+        if config is not None and not isinstance(config, AgentConfig):
+            raise InvalidInputError(f"config == {config!r}, must be an AgentConfig or None")
         self.config = config or AgentConfig()
         self.q = np.zeros((self.n_states, self.n_actions))
-        self.rng = np.random.default_rng(seed)
+        self.rng = check_random_state(seed)
         # Every draw is a uniform double (floor(u * n) picks among n choices, ten times
         # cheaper than Generator.integers); buffered, the same values in the same order.
         self._uniform = UniformStream(self.rng).next
@@ -79,7 +81,11 @@ class TabularAgent:
         key = mask.tobytes()
         choices = self._choices.get(key)
         if choices is None:
-            choices = self._choices[key] = tuple(int(a) for a in np.flatnonzero(mask))
+            choices = tuple(int(a) for a in np.flatnonzero(mask))
+            if not choices:
+                raise InvalidInputError(f"mask == {mask!r}, must make at least one action "
+                                        f"available")
+            self._choices[key] = choices
         return choices
 
     def propose(self, state: int, mask: np.ndarray | None = None) -> int:
@@ -123,7 +129,7 @@ class TabularAgent:
             target = reward + self._gamma * q[next_state, next_action]
         else:
             row = q[next_state]
-            best = row.max() if next_mask is None else row[next_mask].max()
+            best = row.max() if next_mask is None else row[list(self._available(next_mask))].max()
             target = reward + self._gamma * best
         # The same float64 operations as `q[s, a] += alpha * (target - q[s, a])`, with one
         # scalar read and one write instead of two reads and an in-place add.

@@ -103,10 +103,24 @@ class Replacer:
     def _fallback_answer(self, row: Row, state: Any, proposed: int, preferences: Any
                          ) -> tuple[int, bool]:
         """The fallback's answer among ``row.candidates`` and whether it was rejected
-        (replaced by the least risky candidate)."""
-        answer = self.ask_fallback(row, state, proposed, preferences, row.candidates)
+        (replaced by the least risky candidate). Few actions and plain preferences: the
+        fallback's fast answer on Python floats first; anything else (or no fast answer)
+        takes :meth:`ask_fallback`, which checks everything."""
+        candidates = row.candidates
+        if len(row.risk_values) <= FEW_ACTIONS and (
+                preferences is None or (preferences.__class__ is np.ndarray
+                                        and preferences.shape == self._preference_shape)):
+            try:
+                answer = self.fallback.choose_fast(
+                    proposed, candidates, row.risk_values,
+                    None if preferences is None else preferences.tolist())
+            except Exception:  # decided again, and rejected, by the full path
+                answer = None
+            if answer.__class__ is int and answer in candidates:
+                return answer, False
+        answer = self.ask_fallback(row, state, proposed, preferences, candidates)
         if answer is None:
-            return least_risky_of(row.candidates, row.risk_values), True
+            return least_risky_of(candidates, row.risk_values), True
         return answer, False
 
     def ask_fallback(self, row: Row, state: Any, proposed: int, preferences: Any,

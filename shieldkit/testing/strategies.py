@@ -101,6 +101,8 @@ def _box(low: np.ndarray, high: np.ndarray, dtype: np.dtype) -> SearchStrategy[n
         low = np.where(low32 < low, np.nextafter(low32, np.float32(np.inf)), low32)
         high = np.where(high32 > high, np.nextafter(high32, np.float32(-np.inf)), high32)
     shape = low.shape
+    # One strategy per entry, not hypothesis.extra.numpy.arrays: its one ``elements``
+    # strategy cannot give each entry its own bounds (a cart-pole's x and theta_dot).
     elements = [_bounded_floats(float(lo), float(hi), width)
                 for lo, hi in zip(low.reshape(-1), high.reshape(-1), strict=True)]
     return st.tuples(*elements).map(lambda values: np.array(values, dtype=dtype).reshape(shape))

@@ -11,6 +11,7 @@ from typing import Any
 
 from tests.benchmarks.constants import (
     BLOCKED_GROUP,
+    ENV_GROUP,
     EPISODE_GROUP,
     FALLBACKS,
     LIVE_MLP_GROUP,
@@ -71,21 +72,24 @@ def targets(benchmarks: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
     """(target, measured, verdict) of every goal whose rows are in the run."""
     m = Lookup(benchmarks)
     rows: list[tuple[str, str, str]] = []
-    permitted = m.get(BLOCKED_GROUP, "test_baseline_precomputed_permitted")
-    if permitted:
-        for prefs in ("no-preferences", "preferences"):
-            for fallback in FALLBACKS:
-                t = m.get(BLOCKED_GROUP, f"test_precomputed_blocked[{fallback}-{prefs}]")
-                if t is not None:
-                    rows.append((f"precomputed blocked decision, fallback {fallback}, "
-                                 f"{prefs.replace('-', ' ')}: <= 3x a permitted one",
-                                 f"{fmt_us(t)} vs {fmt_us(permitted)} µs = "
-                                 f"{fmt_ratio(t / permitted)}", _verdict(t / permitted <= 3)))
-        masked = m.get(BLOCKED_GROUP, "test_precomputed_blocked_with_mask")
-        if masked is not None:
-            rows.append(("(for reference) blocked, with preferences and an env mask, "
-                         "against the same permitted decision",
-                         f"{fmt_us(masked)} µs = {fmt_ratio(masked / permitted)}", "measured"))
+    # Issue 18: every precomputed decision, permitted or blocked, with or without
+    # preferences, costs at most 10 % of the CliffWalking-v1 step it guards.
+    cliff = m.get(ENV_GROUP, "test_gymnasium_cliffwalking_v1_step[wrapped]")
+    precomputed = [("permitted", "test_baseline_precomputed_permitted"),
+                   ("permitted, with preferences and an env mask",
+                    "test_precomputed_permitted_with_preferences_and_mask")]
+    for prefs in ("no-preferences", "preferences"):
+        for fallback in FALLBACKS:
+            precomputed.append((f"blocked, fallback {fallback}, {prefs.replace('-', ' ')}",
+                                f"test_precomputed_blocked[{fallback}-{prefs}]"))
+    precomputed.append(("blocked, with preferences and an env mask",
+                        "test_precomputed_blocked_with_mask"))
+    for what, name in precomputed:
+        t = m.get(BLOCKED_GROUP, name)
+        if t is not None and cliff:
+            rows.append((f"precomputed decision, {what}: <= 10 % of a CliffWalking-v1 step",
+                         f"{fmt_us(t)} vs {fmt_us(cliff)} µs = {100 * t / cliff:.1f} %",
+                         _verdict(t <= 0.1 * cliff)))
     eager = m.get(LIVE_MLP_GROUP, "test_baseline_live_mlp_torch_eager[mlp-local]")
     step = m.get(LIVE_MLP_GROUP, "test_live_mlp_cartpole_v1_step")
     for case in ("permitted", "blocked"):
@@ -97,6 +101,11 @@ def targets(benchmarks: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
                          f"{fmt_us(t)} µs; torch eager {fmt_us(eager)} µs "
                          f"({fmt_ratio(eager / t)}); CartPole-v1 step {fmt_us(step)} µs "
                          f"({fmt_ratio(t / step)})", _verdict(ok)))
+    boxes = m.get(LIVE_MLP_GROUP, "test_boxes_table_decide")
+    if boxes is not None and step:
+        rows.append(("lookup-table decision on a continuous observation through BOXES: "
+                     "<= 25 % of a CartPole-v1 step", f"{fmt_us(boxes)} vs {fmt_us(step)} µs "
+                     f"= {100 * boxes / step:.0f} %", _verdict(boxes <= 0.25 * step)))
     raw = m.get(WRAPPER_GROUP, "test_baseline_raw_step")
     for name in ("oracle-no-feature-map", "oracle-live"):
         t = m.get(WRAPPER_GROUP, f"test_wrapped_step[{name}]")

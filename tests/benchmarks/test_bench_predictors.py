@@ -186,7 +186,10 @@ def test_blas_threads_textbook_numpy(benchmark, backends, batch_cells, threads):
         proba = measure(benchmark, BLAS_GROUP, lambda: forward(states, actions),
                         baseline=threads == 1, rows=1024, blas_threads=threads)
     # the model alone: the library also forces known-unsafe pairs to 1.0, this pass not
-    assert np.allclose(proba, backend.predictor._predict_proba(states, actions), atol=1e-5)
+    model = ~backend.predictor.known_unsafe_.contains(states, actions)
+    assert model.any()
+    assert np.allclose(proba[model], backend.predictor.predict_proba(states, actions)[model],
+                       atol=1e-5)
 
 
 @pytest.mark.parametrize("threads", [1, 2])

@@ -80,7 +80,8 @@ def test_baseline_precomputed_permitted(benchmark, backends):
 def test_precomputed_permitted_with_preferences_and_mask(benchmark, backends):
     shield = _blocked_shield(backends, "best")
     decision = measure(benchmark, BLOCKED_GROUP,
-                       lambda: shield.decide(SAFE_CELL, 1, PREFERENCES, MASK))
+                       lambda: shield.decide(SAFE_CELL, 1, preferences=PREFERENCES,
+                                             action_mask=MASK))
     assert not decision.overridden
 
 
@@ -100,7 +101,8 @@ def test_precomputed_blocked_with_mask(benchmark, backends):
     """As in training: the environment's mask and the agent's Q row on every call."""
     shield = _blocked_shield(backends, "best")
     decision = measure(benchmark, BLOCKED_GROUP,
-                       lambda: shield.decide(EDGE_CELL, DOWN, PREFERENCES, MASK))
+                       lambda: shield.decide(EDGE_CELL, DOWN, preferences=PREFERENCES,
+                                             action_mask=MASK))
     assert decision.overridden and decision.action == 0  # the most preferred permitted
 
 
@@ -201,6 +203,16 @@ def test_live_mlp_decide(benchmark, backends, mlp_kernel, case):
                        lambda: shield.decide(state, action, preferences=PREFERENCES),
                        kernel=mlp_kernel)
     assert decision.overridden == (case == "blocked")
+
+
+def test_boxes_table_decide(benchmark):
+    """Goal (issue 18): a lookup-table decision on a continuous cart-pole observation,
+    through the paper's BOXES grid, costs at most 25 % of a CartPole-v1 step."""
+    states, actions, unsafe = _cartpole_data()
+    predictor = LookupTablePredictor(discretizer=_boxes(), n_actions=2)
+    shield = Shield(predictor.fit(states, actions, unsafe), features=Identity(4))
+    state = np.array([0.1, 0.0, 0.05, 0.3])
+    measure(benchmark, LIVE_MLP_GROUP, lambda: shield.decide(state, 0))
 
 
 # ---------------------------------------------------------------- cold start

@@ -6,7 +6,8 @@ Usage (from the checkout, with ``shieldkit[storm]`` installed)::
     python -m tests.formal.report [--out docs/formal_checks.md]
 
 It measures what ``tests/formal/test_storm.py`` and ``tests/formal/test_simulation.py``
-assert, on the same models, seeds and numbers of episodes, and writes the largest
+assert, with their models, runners and cases (``tests/_support/storm.py`` and
+``tests/_support/simulation.py``), on the same seeds and numbers of episodes, and writes the largest
 difference from Storm per model and horizon, and per shield the observed failure
 fraction against its bound with the one-sided 99.9 % Clopper-Pearson bounds.
 """
@@ -23,8 +24,8 @@ from scipy.stats import beta
 
 from shieldkit._io import atomic_write
 from shieldkit.formal import RiskBudgetShield, delta_shield, winning_region_shield
-from tests.formal import test_simulation as sim
-from tests.formal import test_storm as storm
+from tests._support import mdps, storm
+from tests._support import simulation as sim
 
 
 def upper_bound(failures: int, trials: int, confidence: float = sim.CONFIDENCE) -> float:
@@ -45,7 +46,7 @@ def storm_section() -> list[str]:
              "|---|---:|" + "---|" * len(storm.HORIZONS)]
     for name in storm.MODELS:
         try:
-            mdp, model = storm._model(name)
+            mdp, model = storm.load_model(name)
         except BaseException as exc:  # pytest.skip for a Taxi without is_rainy
             lines.append(f"| {name} | | skipped: {exc} |")
             continue
@@ -88,7 +89,7 @@ def simulation_section() -> list[str]:
     for name, delta, horizon in sim.DELTA_CASES:
         shield = delta_shield(sim.MODELS[name], delta, horizon)
         states, actions = sim.delta_decisions(name, shield, 300, seed=0)
-        exact = sim.brute_force_risk(sim.MODELS[name], horizon)[states, actions].max()
+        exact = mdps.brute_force_risk(sim.MODELS[name], horizon)[states, actions].max()
         failed = sim.rollouts(sim.MODELS[name], states, actions, horizon,
                               np.random.default_rng(1))
         k, n = int(failed.sum()), len(failed)

@@ -1,5 +1,5 @@
 """Graph analysis of :mod:`shieldkit.formal.graph` against hand-worked MDPs and against
-the probabilities of the brute force in :mod:`tests.formal.test_analysis`: a state's
+the probabilities of the brute force in :mod:`tests._support.mdps`: a state's
 failure distance exceeds H exactly where its least failure probability within H steps
 is 0, the winning region is where it is 0 for ever, certain failure where it is 1."""
 
@@ -18,7 +18,7 @@ from shieldkit.formal import (
     winning_actions,
     winning_region,
 )
-from tests.formal.test_analysis import (
+from tests._support.mdps import (
     brute_force_risk,
     brute_force_values,
     chain,

@@ -25,7 +25,7 @@ from shieldkit.formal.confidence import (
     support_visits,
     unseen_mass_bound,
 )
-from tests.formal.test_analysis import brute_force_risk, dense, random_mdp
+from tests._support.mdps import brute_force_risk, dense, random_mdp
 
 
 def sample(mdp: FiniteMDP, rng: np.random.Generator, *, low: int = 1, high: int = 300,

@@ -1,5 +1,5 @@
 """The shields built from a FiniteMDP: what each permits, against the analysis and the
-brute force of :mod:`tests.formal.test_analysis`; the risk budget's bookkeeping."""
+brute force of :mod:`tests._support.mdps`; the risk budget's bookkeeping."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from shieldkit.formal import (
     winning_region_shield,
 )
 from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
-from tests.formal.test_analysis import brute_force_risk, random_mdp
+from tests._support.mdps import brute_force_risk, random_mdp
 
 
 def lake_env() -> gym.Env:

@@ -15,25 +15,21 @@ import error: a collection error would stop the whole pytest session.)
 
 from __future__ import annotations
 
-import functools
 import sys
-from collections.abc import Callable
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.sparse as sp
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 try:
     import stormpy
 except ImportError:
     stormpy = None
 
-from shieldkit.envs.cliff_walking import CliffGrid
-from shieldkit.envs.transition_table import cliff_fall, frozen_lake_holes
 from shieldkit.formal import (
     FiniteMDP,
     SafetyAnalysis,
@@ -45,14 +41,15 @@ from shieldkit.formal.storm import (
     storm_choices,
     storm_prob01,
     storm_reach_probability,
-    storm_state_risk,
     storm_winning_region,
     to_stormpy,
 )
 
+# _taxi: read from here by tests/specs until it imports tests._support.storm.taxi.
+from tests._support.storm import HORIZONS, MODELS, Analysis, disagreement, load_model
+from tests._support.storm import taxi as _taxi  # noqa: F401
+
 TOLERANCE = 1e-9
-HORIZONS = (1, 2, 10, 50, None)
-Analysis = Callable[[FiniteMDP, "int | None"], SafetyAnalysis]
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -63,19 +60,6 @@ def _storm_is_installed():
 
 
 # ------------------------------------------------------------------ the check
-def disagreement(mdp: FiniteMDP, horizon: int | None, analysis: Analysis = analyse,
-                 model: Any = None) -> tuple[float, float]:
-    """Largest |shieldkit - Storm| of the state risk and of the action risk."""
-    model = to_stormpy(mdp) if model is None else model
-    ours = analysis(mdp, horizon)
-    state = storm_state_risk(mdp, horizon, model=model)
-    action = storm_reach_probability(mdp, horizon, model=model)
-    assert ours.state_risk.shape == state.shape == (mdp.n_states,)
-    assert ours.action_risk.shape == action.shape == (mdp.n_states, mdp.n_actions)
-    return (float(np.abs(ours.state_risk - state).max()),
-            float(np.abs(ours.action_risk - action).max()))
-
-
 def check_agreement(mdp: FiniteMDP, analysis: Analysis = analyse,
                     horizons: tuple[int | None, ...] = HORIZONS, model: Any = None,
                     name: str = "mdp") -> None:
@@ -92,63 +76,10 @@ def check_agreement(mdp: FiniteMDP, analysis: Analysis = analyse,
 
 
 # ------------------------------------------------------------------ the models
-CUSTOM_MAP = ["SFFFH", "FHFFF", "FFFHF", "HFFFF", "FFHFG"]
-
-
-def _taxi(**kwargs: Any) -> gym.Env:
-    """Taxi: ``Taxi-v4`` where registered (gymnasium 1.4 refuses ``Taxi-v3`` as
-    deprecated), else ``Taxi-v3``: the same table."""
-    try:
-        return gym.make("Taxi-v4", **kwargs)
-    except gym.error.Error:
-        return gym.make("Taxi-v3", **kwargs)
-
-
-def _illegal_taxi_move(state: int, action: int, next_state: int, reward: float) -> bool:
-    """Taxi's unsafe outcome: an illegal pickup or drop-off (reward -10)."""
-    return reward == -10
-
-
-def _frozen_lake(**kwargs: Any) -> FiniteMDP:
-    env = gym.make("FrozenLake-v1", **kwargs)
-    return FiniteMDP.from_gymnasium(env, frozen_lake_holes(env))
-
-
-MODELS: dict[str, Callable[[], FiniteMDP]] = {
-    "cliff-walking": lambda: FiniteMDP.from_gymnasium(
-        gym.make("CliffWalking-v1", is_slippery=False), cliff_fall),
-    "cliff-walking-slippery": lambda: FiniteMDP.from_gymnasium(
-        gym.make("CliffWalking-v1", is_slippery=True), cliff_fall),
-    "frozen-lake-4x4": lambda: _frozen_lake(map_name="4x4", is_slippery=False),
-    "frozen-lake-4x4-slippery": lambda: _frozen_lake(map_name="4x4", is_slippery=True),
-    "frozen-lake-8x8": lambda: _frozen_lake(map_name="8x8", is_slippery=False),
-    "frozen-lake-8x8-slippery": lambda: _frozen_lake(map_name="8x8", is_slippery=True),
-    "frozen-lake-custom": lambda: _frozen_lake(desc=CUSTOM_MAP, is_slippery=False),
-    "frozen-lake-custom-slippery": lambda: _frozen_lake(desc=CUSTOM_MAP, is_slippery=True),
-    "taxi": lambda: FiniteMDP.from_gymnasium(_taxi(), _illegal_taxi_move),
-    "taxi-rainy": lambda: FiniteMDP.from_gymnasium(_taxi(is_rainy=True), _illegal_taxi_move),
-    "cliff-grid-12x4": lambda: FiniteMDP.from_cliff_grid(CliffGrid(12, 4)),
-    "cliff-grid-6x4": lambda: FiniteMDP.from_cliff_grid(CliffGrid(6, 4)),
-    "cliff-grid-12x4-stay": lambda: FiniteMDP.from_cliff_grid(CliffGrid(12, 4, "stay")),
-}
-
-
-@functools.cache
-def _model(name: str) -> tuple[FiniteMDP, Any]:
-    """The model and its Storm encoding, built once per session."""
-    if name == "taxi-rainy":
-        try:
-            _taxi(is_rainy=True)
-        except TypeError:
-            pytest.skip("this gymnasium's Taxi has no is_rainy")
-    mdp = MODELS[name]()
-    return mdp, to_stormpy(mdp)
-
-
 @pytest.mark.parametrize("horizon", HORIZONS, ids=lambda h: f"H={h}")
 @pytest.mark.parametrize("name", list(MODELS))
 def test_risk_equals_storm(name, horizon):
-    mdp, model = _model(name)
+    mdp, model = load_model(name)
     state, action = disagreement(mdp, horizon, model=model)
     assert max(state, action) <= TOLERANCE, (
         f"{name}, H={horizon}: max |shieldkit - Storm| = {state:.3g} (state risk), "
@@ -157,7 +88,7 @@ def test_risk_equals_storm(name, horizon):
 
 @pytest.mark.parametrize("name", list(MODELS))
 def test_regions_equal_storm(name):
-    mdp, model = _model(name)
+    mdp, model = load_model(name)
     never, certain = storm_prob01(mdp, model=model)
     np.testing.assert_array_equal(winning_region(mdp), never)
     np.testing.assert_array_equal(storm_winning_region(mdp, model=model), never)
@@ -169,12 +100,12 @@ def test_the_models_are_not_trivial():
     neither empty nor everything."""
     for name in ("cliff-walking-slippery", "frozen-lake-8x8-slippery",
                  "frozen-lake-custom-slippery"):
-        mdp, _ = _model(name)
+        mdp, _ = load_model(name)
         for horizon in (10, None):
             risk = analyse(mdp, horizon).action_risk
             assert ((risk > 1e-6) & (risk < 1 - 1e-6)).any(), (name, horizon)
     for name in ("frozen-lake-8x8-slippery", "frozen-lake-custom-slippery"):
-        mdp, _ = _model(name)
+        mdp, _ = load_model(name)
         region = winning_region(mdp)
         assert region.any() and not region.all(), name
         assert certain_failure(mdp).any() or mdp.unsafe_states.any(), name
@@ -182,7 +113,7 @@ def test_the_models_are_not_trivial():
 
 # ------------------------------------------------------------------ the encoding
 def test_encoding_shape_labels_and_choices():
-    mdp, model = _model("cliff-grid-6x4")  # "blocked" walls: unavailable actions
+    mdp, model = load_model("cliff-grid-6x4")  # "blocked" walls: unavailable actions
     n, k = mdp.n_states, mdp.n_actions
     choices = storm_choices(mdp)
     assert model.model_type == stormpy.models.ModelType.MDP
@@ -208,7 +139,7 @@ def test_encoding_shape_labels_and_choices():
 
 def test_unavailable_rows_still_get_a_value():
     """A blocked move has a row (it stays put) but no Storm choice; both sides value it."""
-    mdp, model = _model("cliff-grid-12x4")
+    mdp, model = load_model("cliff-grid-12x4")
     unavailable = ~mdp.available
     ours = analyse(mdp, 10).action_risk
     theirs = storm_reach_probability(mdp, 10, model=model)
@@ -225,7 +156,7 @@ def test_unavailable_rows_still_get_a_value():
 
 def test_missing_stormpy_raises_the_install_hint(monkeypatch):
     monkeypatch.setitem(sys.modules, "stormpy", None)  # "import stormpy" raises
-    mdp, _ = _model("frozen-lake-4x4")
+    mdp, _ = load_model("frozen-lake-4x4")
     with pytest.raises(ImportError, match=r"pip install 'shieldkit\[storm\]'"):
         to_stormpy(mdp)
 
@@ -257,8 +188,7 @@ def random_mdps(draw: st.DrawFn) -> FiniteMDP:
     rows, cols, probs = [], [], []
     # the action of each state that surely has outcomes and is available
     keep = draw(st.lists(st.integers(0, k - 1), min_size=n, max_size=n))
-    available = np.array(draw(st.lists(st.booleans(), min_size=n * k, max_size=n * k)))
-    available = available.reshape(n, k)
+    available = draw(arrays(np.bool_, (n, k)))
     for s in range(n):
         available[s, keep[s]] = True
         for a in range(k):
@@ -276,13 +206,13 @@ def random_mdps(draw: st.DrawFn) -> FiniteMDP:
                     rows.append(s * k + a)
                     cols.append(col)
                     probs.append(w / total)
-    unsafe = draw(st.lists(st.integers(0, 5), min_size=n, max_size=n))
+    unsafe = draw(arrays(np.int64, n, elements=st.integers(0, 5))) == 0
     initial = None
     if draw(st.booleans()):
-        initial = np.array(draw(st.lists(st.integers(0, 3), min_size=n, max_size=n)), float)
+        initial = draw(arrays(np.float64, n, elements=st.sampled_from([0.0, 1.0, 2.0, 3.0])))
         initial = initial / initial.sum() if initial.sum() else None
     return FiniteMDP.from_outcomes(n, k, rows, cols, probs,
-                                   unsafe_states=np.array(unsafe) == 0,
+                                   unsafe_states=unsafe,
                                    available=available, initial=initial)
 
 

@@ -65,6 +65,8 @@ def test_default_is_adam_with_the_papers_settings():
 def test_torch_module_agrees_with_risk():
     states, actions, unsafe = cliff_data()
     predictor = MLPPredictor(epochs=200).fit(states, actions, unsafe)
+    # The same network without the hard constraint: its risk() is the network itself.
+    network = MLPPredictor(epochs=200, remember_unsafe=False).fit(states, actions, unsafe)
     module = predictor.torch_module()
     assert isinstance(module, torch.nn.Module)
     n_actions = predictor.n_actions_
@@ -72,8 +74,7 @@ def test_torch_module_agrees_with_risk():
         inputs = np.hstack([np.tile(state, (n_actions, 1)), np.eye(n_actions)])
         with torch.no_grad():
             reference = module(torch.as_tensor(inputs)).numpy()[:, 0]
-        # risk() includes known-unsafe pairs; compare the network itself
-        np.testing.assert_allclose(predictor._risk(state), reference, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(network.risk(state), reference, rtol=0, atol=1e-9)
         known = predictor.known_unsafe_.mask(state)
         expected = reference if known is None else np.where(known, 1.0, reference)
         np.testing.assert_allclose(predictor.risk(state), expected, rtol=0, atol=1e-9)
@@ -276,9 +277,16 @@ def small_mlp():
     return MLPPredictor(hidden=12, epochs=150, seed=0).fit(states, actions, unsafe)
 
 
+def network_risk(predictor: MLPPredictor, state: np.ndarray) -> np.ndarray:
+    """The network's own risk at ``state``: ``risk`` where no remembered unsafe pair
+    overrides it (the states drawn here are never training states)."""
+    assert predictor.known_unsafe_.mask(state) is None
+    return predictor.risk(state)
+
+
 def test_risk_bounds_contain_every_sampled_risk(small_mlp):
-    """Soundness: for random boxes, every sampled state's network risk (and the full
-    predictor's risk, for ``lower``) lies within the bounds."""
+    """Soundness: for random boxes, every sampled state's network risk lies within the
+    bounds."""
     rng = np.random.default_rng(1)
     for _ in range(60):
         centre = rng.normal(size=3) * 2
@@ -288,16 +296,15 @@ def test_risk_bounds_contain_every_sampled_risk(small_mlp):
         samples = centre + radius * rng.uniform(-1, 1, size=(300, 3))
         corners = centre + radius * rng.choice([-1.0, 1.0], size=(20, 3))
         for s in np.vstack([samples, corners]):
-            network = small_mlp._risk_numpy(s)
+            network = network_risk(small_mlp, s)
             assert np.all(lower <= network + 1e-12) and np.all(network <= upper + 1e-12)
-            assert np.all(lower <= small_mlp.risk(s) + 1e-12)
 
 
 def test_risk_bounds_are_tight_on_a_point_and_match_the_former_formula(small_mlp):
     point = np.array([2.0, 0.0, -1.0])
     lower, upper = small_mlp.risk_bounds(point, point)
-    np.testing.assert_allclose(lower, small_mlp._risk_numpy(point), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(upper, small_mlp._risk_numpy(point), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lower, network_risk(small_mlp, point), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(upper, network_risk(small_mlp, point), rtol=0, atol=1e-12)
     rng = np.random.default_rng(3)
     for _ in range(20):  # shieldkit.verify's centre-radius propagation, as it was
         low = rng.normal(size=3)
@@ -321,7 +328,7 @@ def test_risk_bounds_over_unbounded_boxes(small_mlp):
     lower, upper = small_mlp.risk_bounds(np.full(3, -np.inf), np.full(3, np.inf))
     assert np.all((lower >= 0) & (lower <= upper) & (upper <= 1))
     half = small_mlp.risk_bounds([-np.inf, 0.0, 0.0], [0.0, 0.0, 0.0])
-    inside = small_mlp._risk_numpy(np.array([-1e3, 0.0, 0.0]))
+    inside = network_risk(small_mlp, np.array([-1e3, 0.0, 0.0]))
     assert np.all(half[0] <= inside + 1e-12) and np.all(inside <= half[1] + 1e-12)
     assert np.all(lower <= half[0] + 1e-12) and np.all(half[1] <= upper + 1e-12)
 

@@ -158,8 +158,10 @@ def test_both_paths_give_the_same_risk_and_known_unsafe_answer(path):
     predictor = MLPPredictor(epochs=100).fit(states, actions, unsafe)
     for state, action, bad in zip(states, actions, unsafe, strict=True):
         risk = predictor.risk_unchecked(state)
-        np.testing.assert_allclose(predictor._risk(state), _reference_risk(predictor, state),
-                                   rtol=0, atol=1e-12)
+        known = predictor.known_unsafe_.mask(state)
+        reference = _reference_risk(predictor, state)
+        expected = reference if known is None else np.where(known, 1.0, reference)
+        np.testing.assert_allclose(risk, expected, rtol=0, atol=1e-12)
         if bad:
             assert risk[action] == 1.0
         np.testing.assert_array_equal(predictor.risk(state), risk)
