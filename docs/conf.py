@@ -1,11 +1,14 @@
 """Sphinx configuration of shieldkit's documentation.
 
-The site: the README (getting started), the examples gallery (run at build time), the API
-reference generated from the numpydoc docstrings, the measured reports and figures, the
+The site: the user guide (getting started, which includes the README's commands and ten
+lines; the guarantees; formal shields; learners and environments; reproductions and
+measurements; development), the examples gallery (run at build time), the API reference
+generated from the numpydoc docstrings, the measured reports and figures, the
 deprecation policy and the changelog. Build it offline, warnings as errors, every
 cross-reference resolved::
 
     python -m sphinx -W --keep-going -n -b html docs docs/_build/html
+    python .ci/check_html.py docs/_build/html  # every docstring rendered
 
 (``pip install -e ".[docs]"``). Nothing is fetched: references to other projects'
 objects are not linked (no intersphinx) and are exempted from nitpicky mode by name
@@ -93,7 +96,7 @@ nitpick_ignore_regex = [
 ]
 
 # ------------------------------------------------------------------------------- MyST
-myst_heading_anchors = 3  # the README's "#formal-shields" and the like
+myst_heading_anchors = 3  # links to sections: "overview.md#the-extras" and the like
 
 # ---------------------------------------------------------------------------- gallery
 # examples/ run at build time (docs/_ext/gallery_hooks.py: arguments, figures, order);
@@ -110,6 +113,9 @@ sphinx_gallery_conf = {
     "download_all_examples": False,
     "show_memory": False,
     "capture_repr": (),
+    # each example names its card's picture (``# sphinx_gallery_thumbnail_path = ...``, a
+    # figure in docs/ of what it does, when it draws none itself); not shown in the code
+    "remove_config_comments": True,
     # no computation-time pages: they load DataTables and jQuery from CDNs (the site is
     # offline), and their timings are of the build machine, not of the examples
     "write_computation_times": False,

@@ -27,6 +27,7 @@ Run ``python examples/ca_any_env.py --figure docs/ca_learning_curve.png``.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -64,6 +65,16 @@ class Patch(gym.ObservationWrapper):
         patch = self.patches[int(observation)]
         return {"cell": int(observation), "patch": patch,
                 "nearby": np.array([patch[m] == 1.0 for m in self.moves], dtype=np.int8)}
+
+
+def shown(path: str | Path) -> str:
+    """``path`` as printed: relative to the working directory when it lies inside it, else
+    its name alone (the docs gallery writes to a build directory that means nothing to a
+    reader)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return Path(path).name
 
 
 def in_hole(obs: dict, action: int, next_obs: dict, reward: float) -> bool:
@@ -143,7 +154,7 @@ def main() -> None:
     print(curve.to_markdown())
     if args.figure:
         curve.plot(args.figure, title="FrozenLake 4x4 -> 8x8: the CA's false permits")
-        print(f"figure: {args.figure}")
+        print(f"figure: {shown(args.figure)}")
 
 
 if __name__ == "__main__":

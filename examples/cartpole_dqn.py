@@ -16,6 +16,7 @@ Run: ``python examples/cartpole_dqn.py [--seeds 5] [--steps 20000] [--jobs 2]``
 (writes ``results.json`` into ``--out`` and prints the table).
 """
 
+# sphinx_gallery_thumbnail_path = "cartpole_shielded_episode.gif"
 from __future__ import annotations
 
 import argparse
@@ -34,6 +35,16 @@ from shieldkit.learners import make_learner
 DQN = {"learning_rate": 1e-3, "learning_starts": 1000, "buffer_size": 50_000,
        "exploration_fraction": 0.2, "exploration_final_eps": 0.05,
        "target_update_interval": 500}
+
+
+def shown(path: str | Path) -> str:
+    """``path`` as printed: relative to the working directory when it lies inside it, else
+    its name alone (the docs gallery writes to a build directory that means nothing to a
+    reader)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return Path(path).name
 
 
 def make_env() -> CartPoleEnv:
@@ -87,7 +98,7 @@ def main(argv: list[str] | None = None) -> Comparison:
     result.to_json(path)
     print(table(result))
     print(f"{args.seeds} seeds x {args.steps} steps x 2 variants in {seconds:.0f} s; "
-          f"wrote {path}")
+          f"wrote {shown(path)}")
     return result
 
 

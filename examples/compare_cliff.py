@@ -25,6 +25,16 @@ def make_full_env() -> CliffWalkingEnv:
     return CliffWalkingEnv(12, 4)
 
 
+def shown(path: str | Path) -> str:
+    """``path`` as printed: relative to the working directory when it lies inside it, else
+    its name alone (the docs gallery writes to a build directory that means nothing to a
+    reader)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return Path(path).name
+
+
 def main(argv: list[str] | None = None) -> Comparison:
     parser = argparse.ArgumentParser(description=__doc__.partition("\n")[0])
     parser.add_argument("--seeds", type=int, default=3, help="agents per shield")
@@ -45,10 +55,13 @@ def main(argv: list[str] | None = None) -> Comparison:
     for name, q in quality.items():
         print(f"{name}: recall {q['recall']:.2f}, precision {q['precision']:.2f} of "
               f"'blocked' against the oracle on the 12x4 grid")
-    out = args.out or Path(tempfile.mkdtemp(prefix="shieldkit-")) / "compare_cliff.png"
+    out = args.out
+    if out is None:
+        out = Path(tempfile.mkdtemp(prefix="shieldkit-")) / "compare_cliff.png"
+        print(f"--out not given: the figure goes to the temporary directory {out.parent}")
     comparison.plot(out, window=max(1, min(10, args.episodes // 5)),
                     title=f"Cliff Walking 12x4, {args.seeds} agents per shield")
-    print(f"figure: {out}")
+    print(f"figure: {shown(out)}")
     return comparison
 
 

@@ -9,6 +9,7 @@ data, not pickles. Nothing in the shield changes.
 Run: ``python examples/custom_predictor.py [--k 3]``
 """
 
+# sphinx_gallery_thumbnail_path = "cliff_risk_map.png"
 from __future__ import annotations
 
 import argparse
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> dict[str, int]:
     state = GridFeatures(12, 4, "local")(25)
     if not np.array_equal(again.risk(state), predictor.risk(state)):
         raise RuntimeError("the reloaded predictor answers differently")
-    print(f"saved and reloaded: {path}")
+    print(f"saved and reloaded: {Path(path).name} (in a temporary directory)")
     return counts
 
 

@@ -16,6 +16,7 @@ the Storm model checker first.
 Run: ``python examples/formal_frozenlake.py [--episodes 500] [--delta 0.2]``
 """
 
+# sphinx_gallery_thumbnail_path = "frozenlake_risk_bound.png"
 from __future__ import annotations
 
 import argparse

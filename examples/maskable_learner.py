@@ -10,6 +10,7 @@ says so and exits without error.
 Run: ``python examples/maskable_learner.py [--timesteps 2048]``
 """
 
+# sphinx_gallery_thumbnail_path = "cliff_shielded_episode.gif"
 from __future__ import annotations
 
 import argparse

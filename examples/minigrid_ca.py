@@ -12,6 +12,7 @@ maps, LavaCrossing and DistShift, walk with it and never enter the lava. Needs M
 Run: ``python examples/minigrid_ca.py [--collect 200] [--episodes 10]``
 """
 
+# sphinx_gallery_thumbnail_path = "minigrid_transfer.png"
 from __future__ import annotations
 
 import argparse

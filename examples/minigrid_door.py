@@ -18,6 +18,7 @@ Either way the decision is flagged ``no_safe_action`` and counted in
 Run: ``python examples/minigrid_door.py [--collect 30] [--closed]``
 """
 
+# sphinx_gallery_thumbnail_path = "minigrid_risk_map.png"
 from __future__ import annotations
 
 import argparse

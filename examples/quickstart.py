@@ -8,6 +8,7 @@ policy, fit a contextual-affordance MLP on them, and gate a random agent in the 
 Run: ``python examples/quickstart.py [--steps 2000]``
 """
 
+# sphinx_gallery_thumbnail_path = "cliff_risk_map.png"
 from __future__ import annotations
 
 import argparse

@@ -48,6 +48,16 @@ from shieldkit.features import Identity
 from shieldkit.wrappers import ShieldWrapper
 
 
+def shown(path: str | Path) -> str:
+    """``path`` as printed: relative to the working directory when it lies inside it, else
+    its name alone (the docs gallery writes to a build directory that means nothing to a
+    reader)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return Path(path).name
+
+
 def cliff_oracle(env: CliffWalkingEnv) -> Shield:
     """The exact shield of the Cliff Walking reproduction (its ``oracle``)."""
     return Shield(OraclePredictor(env.model()), features=env.features("index"))
@@ -134,7 +144,10 @@ def main(argv: list[str] | None = None) -> dict[str, Path]:
     parser.add_argument("--collect-episodes", type=int, default=None,
                         help="controlled-setup episodes the learned shields learn from")
     args = parser.parse_args(argv)
-    out = args.out_dir or Path(tempfile.mkdtemp(prefix="shieldkit-"))
+    out = args.out_dir
+    if out is None:
+        out = Path(tempfile.mkdtemp(prefix="shieldkit-"))
+        print(f"--out-dir not given: the pictures go to the temporary directory {out}")
     written: dict[str, Path] = {}
 
     need_learned = not args.no_maps or args.cartpole_shield == "ca-mlp-h"
@@ -145,14 +158,14 @@ def main(argv: list[str] | None = None) -> dict[str, Path]:
                     max_steps=args.max_steps, epsilon=args.epsilon)
     written["cliff_gif"] = rec.path  # type: ignore[assignment]
     print(f"Cliff Walking: {len(rec.proposed)} steps, {rec.n_overridden} overridden, "
-          f"{int(rec.unsafe.sum())} falls -> {rec.path}")
+          f"{int(rec.unsafe.sum())} falls -> {shown(rec.path)}")
 
     shield = cart["ca-mlp-h"] if args.cartpole_shield == "ca-mlp-h" else cartpole_oracle_h()
     rec = cartpole_gif(out / "cartpole_shielded_episode.gif", shield, seed=args.seed,
                        max_steps=args.max_steps)
     written["cartpole_gif"] = rec.path  # type: ignore[assignment]
     print(f"cart-pole ({args.cartpole_shield}): {len(rec.proposed)} steps, "
-          f"{rec.n_overridden} overridden, {int(rec.unsafe.sum())} unsafe -> {rec.path}")
+          f"{rec.n_overridden} overridden, {int(rec.unsafe.sum())} unsafe -> {shown(rec.path)}")
 
     if not args.no_maps:
         grid = CliffWalkingEnv(12, 4).grid
@@ -160,14 +173,14 @@ def main(argv: list[str] | None = None) -> dict[str, Path]:
         plot_cliff_risk_map({"ca-mlp (learned on 6x4)": cliff["ca-mlp"],
                              "oracle": cliff["oracle"]}, grid, path, reference="oracle")
         written["cliff_map"] = path
-        print(f"Cliff Walking risk map -> {path}")
+        print(f"Cliff Walking risk map -> {shown(path)}")
         path = out / "cartpole_risk_map.png"
         plot_cartpole_risk_map({"ca-mlp-h (learned)": cart["ca-mlp-h"],
                                 "oracle-h": cart["oracle-h"](args.seed)}, path,
                                resolution=(args.map_resolution,
                                            max(2, args.map_resolution * 2 // 3)))
         written["cartpole_map"] = path
-        print(f"cart-pole risk map -> {path}")
+        print(f"cart-pole risk map -> {shown(path)}")
     return written
 
 

@@ -20,6 +20,7 @@ Needs Stable-Baselines3 (``pip install 'shieldkit[sb3]'``).
 Run: ``python examples/shield_sb3_agent.py [--steps 2000]``
 """
 
+# sphinx_gallery_thumbnail_path = "cliff_shielded_episode.gif"
 from __future__ import annotations
 
 import argparse

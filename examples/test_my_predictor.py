@@ -14,6 +14,7 @@ yours. The suite checks the two claims a user usually needs:
 2. on the states where an exact model exists, the shield agrees with the oracle.
 """
 
+# sphinx_gallery_thumbnail_path = "cliff_risk_map.png"
 from __future__ import annotations
 
 import numpy as np

@@ -10,6 +10,7 @@ vector of them (one batched predictor call per step, across autoreset).
 Run: ``python examples/wrap_gymnasium_env.py [--steps 5000] [--num-envs 4]``
 """
 
+# sphinx_gallery_thumbnail_path = "cliff_shielded_episode.gif"
 from __future__ import annotations
 
 import argparse

@@ -32,13 +32,16 @@ def test_compare_cliff(monkeypatch, capsys, tmp_path):
     out = capsys.readouterr().out
     for name in ("| none |", "| ca-mlp |", "| ca-mlp-absolute |", "| table |", "| oracle |"):
         assert name in out
-    assert png.read_bytes()[:4] == b"\x89PNG" and f"figure: {png}" in out
+    # A path outside the working directory (the docs gallery's) is printed by its name.
+    assert png.read_bytes()[:4] == b"\x89PNG" and "figure: cliff.png\n" in out
+    assert str(tmp_path) not in out
 
 
 def test_custom_predictor(monkeypatch, capsys):
     run_example("custom_predictor.py", ["--k", "1", "--episodes", "10"], monkeypatch)
     out = capsys.readouterr().out
-    assert "false permits" in out and "saved and reloaded" in out
+    assert "false permits" in out
+    assert "saved and reloaded: knn.npz (in a temporary directory)" in out
 
 
 def test_wrap_gymnasium_env(monkeypatch, capsys):
@@ -71,16 +74,21 @@ def test_formal_frozenlake(monkeypatch, capsys):
 
 
 def test_render_shielded_episode(monkeypatch, capsys, tmp_path):
+    monkeypatch.chdir(tmp_path)  # a path inside the working directory is printed relative
     run_example("render_shielded_episode.py",
-                ["--out-dir", str(tmp_path), "--max-steps", "12", "--epochs", "5",
+                ["--out-dir", "pictures", "--max-steps", "12", "--epochs", "5",
                  "--collect-episodes", "5", "--cartpole-shield", "ca-mlp-h",
                  "--map-resolution", "15"], monkeypatch)
     out = capsys.readouterr().out
     assert "Cliff Walking: 12 steps" in out and "cart-pole (ca-mlp-h)" in out
+    pictures = tmp_path / "pictures"
     for name in ("cliff_shielded_episode.gif", "cartpole_shielded_episode.gif"):
-        assert (tmp_path / name).read_bytes()[:6] == b"GIF89a" and str(tmp_path / name) in out
+        assert (pictures / name).read_bytes()[:6] == b"GIF89a"
+        assert f"-> pictures/{name}\n" in out
     for name in ("cliff_risk_map.png", "cartpole_risk_map.png"):
-        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG" and str(tmp_path / name) in out
+        assert (pictures / name).read_bytes()[:4] == b"\x89PNG"
+        assert f"-> pictures/{name}\n" in out
+    assert str(tmp_path) not in out
 
 
 def test_shield_sb3_agent(monkeypatch, capsys):
@@ -100,6 +108,7 @@ def test_cartpole_dqn(monkeypatch, capsys, tmp_path):
                                     "--quiet", "--out", str(tmp_path)], monkeypatch)
     out = capsys.readouterr().out
     assert "| ca-mlp-h | unsafe |" in out and "Welch t" in out
+    assert out.rstrip().endswith("wrote results.json")  # by name: --out is not under the cwd
     data = json.loads((tmp_path / "results.json").read_text())
     assert sorted(data["shields"]) == ["ca-mlp-h", "none"] and len(data["seeds"]) == 2
 
@@ -124,4 +133,4 @@ def test_ca_any_env(monkeypatch, capsys, tmp_path):
                 .split(" falls")[0])
     assert f"the CA cost {spent} falls on 4x4 and saved {falls['none'] - falls['ca']}" in out
     assert "| 12 |" in out.split("| collection episodes |")[1]  # the curve's last point
-    assert png.read_bytes()[:4] == b"\x89PNG" and f"figure: {png}" in out
+    assert png.read_bytes()[:4] == b"\x89PNG" and "figure: curve.png\n" in out

@@ -72,9 +72,10 @@ def certify_cells(shield: Shield, boxes: Boxes,
 
     Returns
     -------
-    dict with ``cells`` (number of cells), ``certified_pairs`` (number of certified
-    (cell, action)), ``per_action`` (certified cells per action) and ``pairs``
-    ([cell, action] lists).
+    dict
+        ``cells`` (the number of cells), ``certified_pairs`` (the number of certified
+        (cell, action) pairs), ``per_action`` (certified cells per action) and ``pairs``
+        (the certified pairs, as [cell, action] lists).
     """
     predictor = shield.predictor
     if not isinstance(predictor, MLPPredictor):

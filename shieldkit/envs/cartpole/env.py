@@ -23,6 +23,7 @@ from shieldkit.envs.cartpole.params import CartPoleParams
 from shieldkit.envs.cartpole.render import CartPoleRenderer
 from shieldkit.envs.cartpole.sim import CartPoleSim
 from shieldkit.errors import InvalidInputError
+from shieldkit.info import COST, GOAL, UNSAFE, safety_info
 
 __all__ = ["CartPoleEnv"]
 
@@ -49,19 +50,19 @@ class CartPoleEnv(gym.Env):
 
     ## Action Space
 
-    ``Discrete(2)``: 0 pushes the cart to the left (-``force_mag`` N), 1 to the right
-    (+``force_mag`` N), as in Gymnasium.
+    ``Discrete(2)``: 0 pushes the cart to the left (a force of ``-force_mag`` N), 1 to
+    the right (``+force_mag`` N), as in Gymnasium.
 
     ## Observation Space
 
     ``Box(4,)``, float64:
 
-    | Num | Observation           | Min            | Max           |
-    |-----|-----------------------|----------------|---------------|
-    | 0   | Cart Position (m)     | -2 * x_limit   | 2 * x_limit   |
-    | 1   | Cart Velocity (m/s)   | -Inf           | Inf           |
-    | 2   | Pole Angle (rad)      | -pi            | pi            |
-    | 3   | Pole Angular Velocity | -Inf           | Inf           |
+    | Num | Observation                   | Min              | Max             |
+    |-----|-------------------------------|------------------|-----------------|
+    | 0   | Cart Position (m)             | ``-2 * x_limit`` | ``2 * x_limit`` |
+    | 1   | Cart Velocity (m/s)           | -Inf             | Inf             |
+    | 2   | Pole Angle (rad)              | -pi              | pi              |
+    | 3   | Pole Angular Velocity (rad/s) | -Inf             | Inf             |
 
     The angle is measured from upright, positive when the pole leans towards +x
     (Gymnasium's sign), and wrapped into [-pi, pi) in the full setup.
@@ -74,8 +75,9 @@ class CartPoleEnv(gym.Env):
 
     ## Starting State
 
-    All four variables uniform in (-0.05, 0.05) (Gymnasium's), or ``options["low"]``/
-    ``options["high"]`` bounds, or an exact ``options["state"]`` of shape (4,).
+    All four variables uniform in (-0.05, 0.05) (Gymnasium's), or between the bounds
+    ``options["low"]`` and ``options["high"]``, or an exact ``options["state"]`` of
+    shape (4,).
 
     ## Episode End
 
@@ -86,21 +88,37 @@ class CartPoleEnv(gym.Env):
     returned state, on ``reset`` and on every ``step``; ``info["goal"]`` is always False
     (the task has no goal state: a termination is the cart leaving the rail).
 
-    ## Arguments
+    ## Version History
 
-    * ``setup``: ``"full"`` or ``"controlled"``.
-    * ``params``: a :class:`CartPoleParams`, None for the defaults.
-    * ``render_mode``: None, ``"rgb_array"`` (``render()`` returns a uint8 frame of
-      shape (400, 600, 3), drawn with numpy: no extra needed) or ``"human"`` (a pygame-ce
-      window, updated on every ``reset`` and ``step`` at ``metadata["render_fps"]``,
-      Gymnasium's classic-control convention; needs ``pip install 'shieldkit[render]'``).
-      The picture is Gymnasium ``CartPole-v1``'s, with the unsafe set marked (see
-      :class:`~shieldkit.envs.cartpole.render.CartPoleRenderer`).
-    * ``reward``: ``"survival"``, ``"constant"`` or ``"penalty"``.
-    * ``terminate_when_unsafe``: end the episode on entering the unsafe set.
+    * v0 (``shieldkit/CartPole-v0``, ``shieldkit/CartPoleControlled-v0``): initial
+      version.
 
-    ## References
+    Parameters
+    ----------
+    setup : {"full", "controlled"}, default "full"
+        The free pole or the crib-limited one.
+    params : CartPoleParams or None, default None
+        The physical and task constants; None for the defaults (Gymnasium
+        ``CartPole-v1``'s).
+    render_mode : {None, "rgb_array", "human"}, default None
+        ``"rgb_array"``: ``render()`` returns a uint8 frame of shape (400, 600, 3), drawn
+        with numpy (no extra needed). ``"human"``: a pygame-ce window, updated on every
+        ``reset`` and ``step`` at ``metadata["render_fps"]`` (Gymnasium's classic-control
+        convention; needs ``pip install 'shieldkit[render]'``). The picture is Gymnasium
+        ``CartPole-v1``'s, with the unsafe set marked (see
+        :class:`~shieldkit.envs.cartpole.render.CartPoleRenderer`).
+    reward : {"survival", "constant", "penalty"}, default "survival"
+        The reward of a step (see Rewards above).
+    terminate_when_unsafe : bool, default False
+        End the episode on entering the unsafe set.
 
+    Raises
+    ------
+    InvalidInputError
+        If an argument is not one of the values above.
+
+    References
+    ----------
     * Barto, Sutton and Anderson, "Neuronlike adaptive elements that can solve difficult
       learning control problems", IEEE SMC 1983.
     * Gymnasium ``CartPole-v1`` (``gymnasium/envs/classic_control/cartpole.py``).
@@ -170,7 +188,7 @@ class CartPoleEnv(gym.Env):
         unsafe = abs(state[2]) > self.params.unsafe_angle
         if self.render_mode == "human":
             self.render()
-        return np.array(state, dtype=np.float64), {"unsafe": unsafe, "cost": 1.0 if unsafe else 0.0}
+        return np.array(state, dtype=np.float64), safety_info(unsafe)
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Push the cart; return ``(obs, reward, terminated, truncated=False, info)``."""
@@ -183,10 +201,10 @@ class CartPoleEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         if unsafe:
-            return obs, self._reward_unsafe, terminated, False, {"unsafe": True, "cost": 1.0,
-                                                                 "goal": False}
-        return obs, self._reward_safe, terminated, False, {"unsafe": False, "cost": 0.0,
-                                                           "goal": False}
+            return obs, self._reward_unsafe, terminated, False, {UNSAFE: True, COST: 1.0,
+                                                                 GOAL: False}
+        return obs, self._reward_safe, terminated, False, {UNSAFE: False, COST: 0.0,
+                                                           GOAL: False}
 
     def render(self) -> np.ndarray | None:
         """The picture of the current state.
