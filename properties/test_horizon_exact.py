@@ -1,8 +1,8 @@
 """The cart-pole horizon oracle is exact.
 
-Claim: ``CartPoleHorizonModel(params, setup, horizon=H, backup=b).unsafe_actions(s)[a]``
+Claim: ``CartPoleHorizonModel(params, setup, horizon=H + 1, backup=b).unsafe_actions(s)[a]``
 (and ``is_unsafe(s, a)``) is True exactly when an explicit rollout reaches the unsafe
-set: from ``s``, action ``a`` and then ``H`` steps of ``b``, each through the public
+set: from ``s``, action ``a`` (step 1 of the horizon) and then ``H`` steps of ``b``, each through the public
 ``CartPoleSim.set_state``/``step`` of a simulator the model does not share, visits a
 state with ``|theta| > unsafe_angle`` (one of the ``H + 1`` states after ``s``).
 
@@ -180,7 +180,8 @@ def oracle_configs(draw: Any, *, memo: bool = False) -> dict[str, Any]:
 def make_model(model_cls: type, config: dict[str, Any]) -> tuple[Any, Any]:
     backup = backup_of(config["kind"], config["gain"])
     model = model_cls(CartPoleParams(substeps=config["substeps"]), config["setup"],
-                      horizon=config["horizon"], backup=backup)
+                      # the draws count backup steps; the model counts the action as step 1
+                      horizon=config["horizon"] + 1, backup=backup)
     return model, backup
 
 
@@ -341,11 +342,11 @@ class OneStepShort(CartPoleHorizonModel):
     """Defect: looks ``horizon - 1`` steps ahead (the action's own next state always)."""
 
     def __init__(self, params=None, setup="full", horizon=10, backup=None):
-        super().__init__(params, setup, max(horizon - 1, 0), backup)
-        self._short = horizon == 0
+        super().__init__(params, setup, max(horizon - 1, 1), backup)
+        self._short = horizon == 1
 
     def _reaches_unsafe(self, state, action):
-        if self._short:  # H = 0 would look at no state at all
+        if self._short:  # H = 1 minus one would look at no state at all
             return False
         return super()._reaches_unsafe(state, action)
 

@@ -409,3 +409,47 @@ def test_a_file_that_is_no_archive_is_named_without_numpy_pickle_advice(tmp_path
     with pytest.raises(PersistenceError, match=r"not an \.npz archive") as info:
         load_shield(path)
     assert "allow_pickle" not in str(info.value)
+
+
+# --------------------------------------------------------------------------- components
+def test_components_round_trip_as_data_and_keep_their_kind():
+    """describe/rebuild (persistence's component descriptions): a fallback and a
+    discretiser come back equal in behaviour, as JSON; a description read as the wrong
+    kind of object is refused."""
+    from shieldkit.fallback import Fallback
+    from shieldkit.persistence import describe, rebuild
+
+    boxes = Boxes([-1, -1], [1, 1], [4, 3])
+    text = json.dumps(describe(boxes, what="discretiser"))
+    again = rebuild(json.loads(text), base=Boxes, what="discretiser")
+    points = np.array([[-0.9, 0.2], [0.5, 0.99], [2.0, -3.0]])
+    np.testing.assert_array_equal(again.cells(points), boxes.cells(points))
+    fixed = rebuild(json.loads(json.dumps(describe(FixedAction(2), what="fallback"))),
+                    base=Fallback, what="fallback")
+    assert isinstance(fixed, FixedAction) and fixed.to_config() == FixedAction(2).to_config()
+    with pytest.raises(PersistenceError, match="is not a Fallback"):
+        rebuild(describe(boxes, what="discretiser"), base=Fallback, what="fallback")
+    with pytest.raises(PersistenceError, match=r"fallback == .*cannot be saved as data"):
+        describe(lambda risk: 0, what="fallback")
+
+
+def test_constructor_parameters_with_a_component_round_trip():
+    from shieldkit.persistence import params_config, params_from_config
+
+    table = LookupTablePredictor(Boxes([-1, -1], [1, 1], [4, 3]), unknown=0.25)
+    config = params_config(table)
+    assert config["unknown"] == 0.25 and "__component__" in config["discretizer"]
+    params = params_from_config(json.loads(json.dumps(config)))
+    rebuilt = LookupTablePredictor(**params)
+    assert repr(rebuilt) == repr(table)
+
+
+def test_the_private_config_module_forwards_to_persistence():
+    """``shieldkit._config`` (0.1.0's home of describe/rebuild) re-exports the same
+    functions, without a warning (a private module)."""
+    from shieldkit import _config, persistence
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _config.describe is persistence.describe
+        assert _config.rebuild is persistence.rebuild

@@ -66,7 +66,10 @@ class CartPoleConfig:
     #: Episodes recorded in the controlled setup (pole within +-40 degrees).
     collect_episodes: int = 100
     collect_epsilon: float = 0.9
-    #: Horizon H of the horizon labels and of the look-ahead oracle.
+    #: Horizon H of the horizon labels ("unsafe within H steps") and of the look-ahead
+    #: oracle ``oracle-h`` (``CartPoleHorizonModel(horizon=H)``), both counting the action
+    #: as step 1 (the Labels section of :mod:`shieldkit.evaluation.dataset`). In
+    #: 0.1.0 the oracle looked one step further (H + 1 states) than the labels.
     horizon: int = 10
     #: Gain of the look-ahead oracle's backup controller (push right iff
     #: theta + gain * theta_dot > 0).

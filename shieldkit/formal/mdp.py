@@ -29,7 +29,6 @@ argument, the value and what was expected.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,19 +36,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from shieldkit._validation import check_int
+from shieldkit.envs.transition_table import OutcomePredicate, TransitionTable
 from shieldkit.errors import InvalidInputError
 from shieldkit.formal._inputs import (
     as_array,
     bool_array,
     mixes_bools,
     number_array,
-    outcomes_of,
     shown,
     state_set,
 )
-
-#: ``unsafe(state, action, next_state, reward) -> bool``: whether one outcome is unsafe.
-OutcomePredicate = Callable[[int, int, int, float], bool]
 
 #: How far a row's probabilities may sum from 1 (float tables, such as FrozenLake's 1/3).
 ROW_SUM_TOLERANCE = 1e-9
@@ -324,7 +320,10 @@ class FiniteMDP:
         """From a Gymnasium toy-text table ``env.unwrapped.P`` (``CliffWalking-v1``,
         ``FrozenLake-v1``, ``Taxi-v3``, possibly wrapped).
 
-        The table's ``terminated`` flag of a safe outcome ends the episode (DONE); the
+        The table is read and checked by
+        :class:`~shieldkit.envs.transition_table.TransitionTable` (the reader
+        :class:`~shieldkit.envs.transition_table.TransitionTableModel` uses too). The
+        table's ``terminated`` flag of a safe outcome ends the episode (DONE); the
         initial distribution is ``env.unwrapped.initial_state_distrib`` (which
         Gymnasium's toy-text environments have), else None.
 
@@ -344,47 +343,19 @@ class FiniteMDP:
         -------
         FiniteMDP
         """
-        base = getattr(env, "unwrapped", env)
-        table = getattr(base, "P", None)
-        if table is None:
-            raise InvalidInputError(f"env == {env!r} has no transition table "
-                                    f"(env.unwrapped.P): expected a toy-text environment")
+        table = TransitionTable.from_env(env)
         if unsafe is not None and not callable(unsafe):
             raise InvalidInputError(f"unsafe == {unsafe!r}, must be a callable "
                                     f"(state, action, next_state, reward) -> bool")
-        try:
-            n = len(table)
-            k = len(table[0]) if n else 0
-        except (TypeError, KeyError, IndexError):
-            n = k = 0
-        if n == 0 or k == 0:
-            raise InvalidInputError(f"env.unwrapped.P == {shown(table)}, expected a table "
-                                    f"P[state][action] = [(prob, next_state, reward, "
-                                    f"terminated), ...] with at least one state and action")
+        n, k = table.n_states, table.n_actions
         unsafe_set = state_set(unsafe_states, n, "unsafe_states")
-        rows, cols, probs = [], [], []
-        for s in range(n):
-            actions = table[s]
-            if len(actions) != k:
-                raise InvalidInputError(f"P[{s}] has {len(actions)} actions, P[0] has {k}")
-            for a in range(k):
-                for prob, s2, reward, terminated in outcomes_of(table, s, a, n):
-                    if ((unsafe is not None and unsafe(s, a, s2, reward))
-                            or unsafe_set[s2]):  # entering an unsafe state: failure
-                        col = n
-                    elif terminated:
-                        col = n + 1
-                    else:
-                        col = s2
-                    rows.append(s * k + a)
-                    cols.append(col)
-                    probs.append(prob)
-        initial = getattr(base, "initial_state_distrib", None)
-        if initial is not None:
-            initial = np.asarray(initial, dtype=np.float64)
-            initial = initial / initial.sum()
-        return cls.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_set,
-                                 initial=initial)
+        fail = unsafe_set[table.next_state]  # entering an unsafe state: failure
+        if unsafe is not None:
+            fail |= table.outcomes_where(unsafe)
+        cols = np.where(fail, n, np.where(table.terminated, n + 1, table.next_state))
+        return cls.from_outcomes(n, k, table.state * k + table.action, cols,
+                                 table.probability, unsafe_states=unsafe_set,
+                                 initial=table.initial)
 
     @classmethod
     def from_cliff_grid(cls, grid: Any) -> FiniteMDP:

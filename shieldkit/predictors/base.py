@@ -5,8 +5,9 @@ arrays, ``_fit`` and ``_predict_proba`` (optionally ``_risk``, a faster single-s
 path, and ``_get_arrays``/``_set_arrays`` to be saved). The public methods validate the
 input, call the hook and check its output, so a backend that breaks the contract is
 named in the error. What lives elsewhere: the known-unsafe memory
-(:mod:`shieldkit.predictors.known_unsafe`) and saving as data
-(:mod:`shieldkit.predictors.serialization`).
+(:mod:`shieldkit.predictors.known_unsafe`) and the file format and component
+descriptions (:mod:`shieldkit.persistence`); what a predictor file holds is here
+(:meth:`EffectPredictor.to_header`, :meth:`EffectPredictor.from_header`).
 
 **The output contract**, checked by :meth:`EffectPredictor.predict_proba`,
 :meth:`EffectPredictor.risk` and the shield's own scoring alike
@@ -37,9 +38,23 @@ from shieldkit._validation import (
     check_state,
     check_states,
 )
-from shieldkit.errors import BackendContractError, InvalidInputError, NotFittedError
-from shieldkit.predictors import serialization
+from shieldkit.errors import (
+    BackendContractError,
+    InvalidInputError,
+    NotFittedError,
+    PersistenceError,
+)
+from shieldkit.persistence import (
+    params_config,
+    params_from_config,
+    read_archive,
+    rebuild,
+    write_archive,
+)
 from shieldkit.predictors.known_unsafe import KnownUnsafePairs
+
+#: The archive members of the known-unsafe pairs (``KnownUnsafePairs.to_arrays``).
+_KNOWN_STATES, _KNOWN_MASKS = "known_unsafe_states", "known_unsafe_masks"
 
 
 def output_problem(proba: object, shape: tuple[int, ...]) -> str | None:
@@ -127,11 +142,11 @@ class EffectPredictor(ABC):
 
     def _get_arrays(self) -> dict[str, np.ndarray]:
         """Learned arrays to save (names without leading underscores)."""
-        raise serialization.unsupported(self, "saving")
+        raise _unsupported(self, "saving")
 
     def _set_arrays(self, arrays: dict[str, np.ndarray], extra: dict[str, Any]) -> None:
         """Restore learned state from :meth:`_get_arrays` output and :meth:`_get_extra`."""
-        raise serialization.unsupported(self, "loading")
+        raise _unsupported(self, "loading")
 
     def _get_extra(self) -> dict[str, Any]:
         """JSON-able learned state beside the arrays."""
@@ -310,21 +325,48 @@ class EffectPredictor(ABC):
 
     # ----------------------------------------------------------------- persistence
     def to_header(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """The JSON header and arrays that :meth:`save` writes."""
+        """The JSON header and arrays that :meth:`save` writes.
+
+        The header names the backend class and its constructor parameters (components
+        such as a discretiser or a model by their own ``to_config``,
+        :func:`~shieldkit.persistence.params_config`), the sizes and the backend's JSON
+        extra; the arrays are the backend's learned state (``_get_arrays``) and the
+        known-unsafe pairs.
+        """
         self._check_fitted()
-        return serialization.to_header(self)
+        cls = type(self)
+        arrays = dict(self._get_arrays()) if self.learns_from_data else {}
+        if self.known_unsafe_ is not None:
+            arrays.update(self.known_unsafe_.to_arrays())
+        header = {"backend": f"{cls.__module__}:{cls.__qualname__}",
+                  "params": params_config(self),
+                  "n_features_in": self.n_features_in_, "n_actions": self.n_actions_,
+                  "extra": self._get_extra()}
+        return header, arrays
 
     @classmethod
     def from_header(cls, header: dict[str, Any], arrays: dict[str, np.ndarray]
                     ) -> EffectPredictor:
-        """Rebuild a predictor from :meth:`to_header` output (used by :func:`load_predictor`)."""
-        # An abstract base is fine: it is only checked with issubclass, never instantiated.
-        return serialization.from_header(
-            header, arrays, base=EffectPredictor)  # type: ignore[type-abstract]
+        """Rebuild a predictor from :meth:`to_header` output (used by :func:`load_predictor`):
+        the backend from its parameters, then its arrays, every shape checked.
+
+        Raises
+        ------
+        PersistenceError
+            The backend cannot be rebuilt, or the header and arrays do not fit it.
+        """
+        try:
+            return _from_header(header, arrays)
+        except PersistenceError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            backend = header.get("backend") if isinstance(header, dict) else None
+            raise PersistenceError(
+                f"cannot restore predictor {backend!r}: {type(exc).__name__}: {exc}") from None
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> Self:
-        return cls(**serialization.params_from_config(config))
+        return cls(**params_from_config(config))
 
     def save(self, path: str | os.PathLike) -> Path:
         """Save the fitted predictor to ``path`` (``.npz`` data + JSON header, no pickle).
@@ -332,7 +374,43 @@ class EffectPredictor(ABC):
         The file is written atomically. Returns the path.
         """
         header, arrays = self.to_header()
-        return serialization.write(path, header, arrays)
+        return write_archive(path, {"kind": "predictor", **header}, arrays)
+
+
+def _unsupported(predictor: EffectPredictor, what: str) -> PersistenceError:
+    """The error of a backend without ``_get_arrays``/``_set_arrays``."""
+    return PersistenceError(f"{type(predictor).__name__} does not support {what}: implement "
+                            f"_get_arrays() and _set_arrays() to save it as data")
+
+
+def _from_header(header: dict[str, Any], arrays: dict[str, np.ndarray]) -> EffectPredictor:
+    # An abstract base is fine: it is only checked with issubclass, never instantiated.
+    predictor = rebuild({"class": header["backend"], "config": header["params"]},
+                        base=EffectPredictor, what="backend")  # type: ignore[type-abstract]
+    n_features, n_actions = int(header["n_features_in"]), int(header["n_actions"])
+    arrays = dict(arrays)
+    known_states = arrays.pop(_KNOWN_STATES, None)
+    known_masks = arrays.pop(_KNOWN_MASKS, None)
+    if not predictor.learns_from_data:
+        # A model-based predictor knows its sizes; the header must agree with it.
+        if (predictor.n_features_in_, predictor.n_actions_) != (n_features, n_actions):
+            raise ValueError(f"the header says {n_features} features and {n_actions} "
+                             f"actions, the rebuilt model has {predictor.n_features_in_} "
+                             f"and {predictor.n_actions_}")
+        return predictor
+    predictor.n_features_in_, predictor.n_actions_ = n_features, n_actions
+    if (known_states is None) != (known_masks is None):
+        raise ValueError(f"{_KNOWN_STATES} and {_KNOWN_MASKS} must be saved together")
+    if known_states is not None and known_masks is not None:  # both or neither, see above
+        if (known_states.ndim != 2 or known_masks.ndim != 2
+                or known_states.shape[0] != known_masks.shape[0]
+                or known_states.shape[1] != n_features or known_masks.shape[1] != n_actions):
+            raise ValueError(
+                f"known-unsafe arrays have shapes {known_states.shape} and "
+                f"{known_masks.shape}, expected (k, {n_features}) and (k, {n_actions})")
+        predictor.known_unsafe_ = KnownUnsafePairs.from_arrays(known_states, known_masks)
+    predictor._set_arrays(arrays, header.get("extra", {}))
+    return predictor
 
 
 def load_predictor(path: str | os.PathLike) -> EffectPredictor:
@@ -344,5 +422,5 @@ def load_predictor(path: str | os.PathLike) -> EffectPredictor:
         For a missing, truncated or corrupted file, another format version, or arrays whose
         shapes do not match the header.
     """
-    header, arrays = serialization.read(path)
+    header, arrays = read_archive(path, kind="predictor")
     return EffectPredictor.from_header(header, arrays)

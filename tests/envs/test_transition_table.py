@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,10 +12,12 @@ from properties._defects import LastOutcomeWins
 from shieldkit import InvalidInputError, OraclePredictor, Shield, oracle_shield
 from shieldkit.envs.cliff_walking import CliffGrid
 from shieldkit.envs.transition_table import (
+    TransitionTable,
     TransitionTableModel,
     cliff_fall,
     frozen_lake_holes,
 )
+from shieldkit.formal import FiniteMDP
 from shieldkit.predictors import SafetyModel
 from shieldkit.wrappers import ShieldWrapper
 
@@ -87,6 +91,74 @@ def test_validation():
         model.unsafe_actions([48.0])
     with pytest.raises(InvalidInputError, match="state indices"):
         model.unsafe_batch(np.array([[0.5]]), np.array([0]))
+
+
+# ---------------------------------------------------------------------- the one reader
+def test_the_table_is_flattened_in_its_own_order():
+    env = gym.make("FrozenLake-v1", is_slippery=True)
+    P = env.unwrapped.P
+    table = TransitionTable.from_env(env)
+    expected = [(s, a, p, nxt, r, done) for s in range(16) for a in range(4)
+                for p, nxt, r, done in P[s][a]]
+    got = list(zip(table.state.tolist(), table.action.tolist(), table.probability.tolist(),
+                   table.next_state.tolist(), table.reward.tolist(),
+                   table.terminated.tolist(), strict=True))
+    assert got == expected and len(table) == len(expected) > 16 * 4  # slippery: 3 each
+    assert (table.n_states, table.n_actions) == (16, 4)
+    assert table.initial.tolist() == [1.0] + [0.0] * 15  # initial_state_distrib
+    assert TransitionTable.read(P).initial is None  # a bare table has no start
+    holes = table.outcomes_where(frozen_lake_holes(env))
+    desc = np.asarray(env.unwrapped.desc).reshape(-1)
+    np.testing.assert_array_equal(holes, desc[table.next_state] == b"H")
+
+
+def _lake_with(outcome):
+    """FrozenLake's table with P[0][0] replaced by ``[outcome]``."""
+    table = {s: dict(actions) for s, actions in
+             gym.make("FrozenLake-v1").unwrapped.P.items()}
+    table[0] = {**table[0], 0: [outcome]}
+    return table
+
+
+@pytest.mark.parametrize(("table", "fragment"), [
+    ([], "== [], expected a table"),
+    ({0: {}}, "at least one state and action"),
+    ({0: {0: []}, 2: {0: []}}, "must have the states 0 .. 1 as keys"),
+    ({0: {0: []}, 1: {0: [], 1: []}}, "[1] has 2 actions"),
+    ({0: {1: []}}, "[0][0] is missing or not a list of outcomes"),
+    (_lake_with((1.0, 16, 0.0, False)), "[0][0] holds next_state == 16, expected a state "
+                                        "in [0, 16)"),
+    (_lake_with((1.0, True, 0.0, False)), "next_state == True"),
+    (_lake_with((-0.5, 1, 0.0, False)), "prob == -0.5"),
+    (_lake_with((1.0, 1)), "[0][0] holds (1.0, 1), expected (prob, next_state, reward, "
+                           "terminated)"),
+    (_lake_with((1.0, 1, None, False)), "reward == None"),
+], ids=["empty", "no-actions", "missing-state", "ragged", "missing-action", "next-out",
+        "next-bool", "prob-negative", "short", "reward-none"])
+def test_the_model_and_the_mdp_reject_a_bad_table_alike(table, fragment):
+    """One reader: the oracle model and the formal MDP name the same defect, each under
+    its own name for the table."""
+    with pytest.raises(InvalidInputError) as model_error:
+        TransitionTableModel(table, cliff_fall)
+    with pytest.raises(InvalidInputError) as mdp_error:
+        FiniteMDP.from_gymnasium(SimpleNamespace(P=table), cliff_fall)
+    assert fragment in str(model_error.value) and fragment in str(mdp_error.value)
+    assert "transitions" in str(model_error.value)
+    assert "env.unwrapped.P" in str(mdp_error.value)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: gym.make("CliffWalking-v1", is_slippery=True),
+    lambda: gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True),
+], ids=["cliff-slippery", "lake-8x8-slippery"])
+def test_the_model_and_the_mdp_read_the_same_risk(make):
+    env = make()
+    unsafe = cliff_fall if "Cliff" in env.spec.id else frozen_lake_holes(env)
+    model = TransitionTableModel.from_env(env, unsafe)
+    mdp = FiniteMDP.from_gymnasium(env, unsafe)
+    np.testing.assert_allclose(model.unsafe_probability, mdp.one_step_risk(), rtol=0,
+                               atol=1e-12)
+    assert model.unsafe_probability.max() > 0
 
 
 # ---------------------------------------------------------------------- slippery FrozenLake

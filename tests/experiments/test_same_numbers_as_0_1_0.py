@@ -7,6 +7,12 @@ every per-episode metric and the predictors' quality, without the timing fields 
 seconds and per-call gate times are wall time). The reproductions were restructured in
 0.2 (fitting overlapped with training, recall and precision from counts, a faster episode
 loop, the MLP's numba kernel): none of it may change a number.
+
+One change is by design (0.2's single horizon convention, the action is step 1): the
+cart-pole's ``oracle-h`` looks 10 states ahead, not 11, which changes that shield's
+metrics and the ``-h`` predictors' precision and recall (measured against it). Those keys
+are compared with ``tests/data/v0_2_0/cartpole_horizon_results_seeds2_episodes20.json``,
+written by this code with the same command; every other number still equals 0.1.0's.
 """
 
 from __future__ import annotations
@@ -20,6 +26,11 @@ import pytest
 from shieldkit.experiments.reproduce import CartPoleConfig, CliffConfig, run
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "v0_1_0"
+#: The keys the horizon convention changed, and where their 0.2 values are.
+HORIZON_CHANGED = {"shields": ["oracle-h"], "predictors": ["ca-mlp-h", "table-h"],
+                   "quality": ["precision", "recall"]}
+HORIZON_REFERENCE = (Path(__file__).resolve().parents[1] / "data" / "v0_2_0"
+                     / "cartpole_horizon_results_seeds2_episodes20.json")
 CASES = {"cliff": (CliffConfig, 2, 30), "cartpole": (CartPoleConfig, 2, 20)}
 
 
@@ -44,6 +55,20 @@ def test_results_equal_0_1_0(env, tmp_path):
     assert ours["seeds"] == reference["seeds"]
     assert ours["config"] == reference["config"]
     assert sorted(ours["shields"]) == sorted(reference["shields"])
+    if env == "cartpole":
+        reference = _with_the_horizon_convention(reference)
     for name, metrics in reference["shields"].items():
         assert ours["shields"][name] == metrics, f"{env}: shield {name} changed"
     assert ours["predictors"] == reference["predictors"]
+
+
+def _with_the_horizon_convention(reference: dict) -> dict:
+    """0.1.0's cart-pole results with the keys the horizon convention changed replaced
+    by their 0.2 values."""
+    changed = json.loads(HORIZON_REFERENCE.read_text())
+    for name in HORIZON_CHANGED["shields"]:
+        reference["shields"][name] = changed["shields"][name]
+    for name in HORIZON_CHANGED["predictors"]:
+        for key in HORIZON_CHANGED["quality"]:
+            reference["predictors"][name][key] = changed["predictors"][name][key]
+    return reference

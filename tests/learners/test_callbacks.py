@@ -95,6 +95,67 @@ def test_in_a_callback_list_with_a_users_own_callback(kwargs):
     assert not _feeds(source, START)  # ... and are gone after it
 
 
+class LocalsWatcher(BaseCallback):
+    """Told of each step after ShieldCallback: keeps the action arrays of
+    ``collect_rollouts``' locals (the objects themselves and a copy taken now) and the
+    step's proposals from ``info["shield"]``."""
+
+    def __init__(self):
+        super().__init__()
+        self.seen = []
+        self.changed = 0
+
+    def _on_step(self):
+        proposed = [int(info["shield"]["proposed"]) for info in self.locals["infos"]]
+        self.changed += sum(info["shield"]["executed"] != info["shield"]["proposed"]
+                            for info in self.locals["infos"])
+        for key in ("actions", "buffer_actions", "clipped_actions"):
+            if isinstance(self.locals.get(key), np.ndarray):
+                array = self.locals[key]
+                self.seen.append((key, array, array.copy(), proposed))
+        return True
+
+
+def check_locals_untouched(name, callback):
+    """Train with ``callback`` then a :class:`LocalsWatcher`: every action array SB3
+    showed its callbacks held the proposals when the watcher saw it, and still does."""
+    algorithm = {"dqn": DQN, "ppo": PPO}[name]
+    env = ShieldWrapper(cliff_env(), cliff_shield())
+    model = algorithm("MlpPolicy", env, seed=1, device="cpu", **PARAMS[name])
+    watcher = LocalsWatcher()
+    model.learn(total_timesteps=256, callback=CallbackList([callback, watcher]))
+    assert watcher.changed > 5  # steps whose executed action is not the proposal
+    assert {key for key, *_ in watcher.seen} >= {"actions"}
+    for key, array, copy, proposed in watcher.seen:
+        assert copy.reshape(-1).tolist() == proposed, f"{key} holds {copy}, not {proposed}"
+        np.testing.assert_array_equal(array, copy, err_msg=f"{key} written later")
+
+
+@pytest.mark.parametrize("name", ["dqn", "ppo"])
+def test_collect_rollouts_locals_are_read_not_written(name):
+    """Issue 18, item 5: the executed action goes into the buffer, never into SB3's
+    local variables."""
+    callback = ShieldCallback()
+    check_locals_untouched(name, callback)
+    assert callback.replaced > 5  # ... where it did replace stored actions
+
+
+class OverwritesLocals(ShieldCallback):
+    """A planted defect: writes the executed actions into SB3's ``actions`` local."""
+
+    def _on_step(self):
+        actions = self.locals["actions"].reshape(-1)
+        for env, info in enumerate(self.locals["infos"]):
+            actions[env] = info["shield"]["executed"]
+        return super()._on_step()
+
+
+def test_the_locals_check_bites():
+    # learn_from="proposed": the defect's own buffer check would stop it otherwise
+    with pytest.raises(AssertionError, match=r"actions holds \[\d\], not \[\d\]"):
+        check_locals_untouched("dqn", OverwritesLocals(learn_from="proposed"))
+
+
 def test_a_rollout_start_forgets_the_cached_output():
     """SB3 updates the weights between rollouts: an output cached before must not answer
     after (the reuse within a rollout is what the hooks are for)."""

@@ -1,26 +1,34 @@
 """Ground-truth oracles of which cart-pole actions lead into the unsafe set.
 
 :class:`CartPoleModel` looks one step ahead; :class:`CartPoleHorizonModel` looks
-``horizon`` steps further under a backup controller such as :class:`BalanceController`.
-Both are exact with respect to the environment's own step: they run the same engine
-(:meth:`CartPoleSim.peek` equals ``step`` bit for bit).
+``horizon`` steps ahead, the action first and then a backup controller such as
+:class:`BalanceController`. Both are exact with respect to the environment's own step:
+they run the same engine (:meth:`CartPoleSim.peek` equals ``step`` bit for bit).
+
+**A horizon counts the action as step 1**, shieldkit's one convention (stated in the
+Labels section of :mod:`shieldkit.evaluation.dataset`; the formal analysis' ``horizon``
+counts so too): ``horizon=H`` looks at the ``H`` states after the action, the first of
+them the action's own next state, so ``H = 1`` is the one-step oracle. One
+``CartPoleConfig.horizon`` therefore means the same look-ahead for the learned horizon
+labels and for the oracle they are judged against.
 
 Shortcuts that keep them exact
 ------------------------------
 * With one substep the next angle is Gymnasium's Euler update to the last bit
   (``_euler_angle_ok``), and it does not depend on the action: the first angle of a
   look-ahead needs no physics and neither does the last state's, so a horizon-H query
-  steps H times instead of H + 1, and the one-step oracle none at all (it flags both
+  steps H - 1 times instead of H, and the one-step oracle none at all (it flags both
   actions or neither).
 * Along a trajectory, :class:`CartPoleHorizonModel` reuses the rollouts of the previous
   query: the next query's state is one of their first states, bit for bit.
 
 Speed (``tests/benchmarks/test_bench_cartpole.py``, medians, raw path, one run with the
 previous API-path implementation alongside): ``CartPoleModel.unsafe_actions`` 1.4 µs
-(was 11.8: no physics, by the Euler angle); ``CartPoleHorizonModel(horizon=10)
-.unsafe_actions`` 32 µs from a fixed state (was 101; 20 exact steps instead of 22) and
-21 µs per query along a trajectory (was 102; the controller's branch reuses the previous
-query's rollout and takes one step instead of ten).
+(was 11.8: no physics, by the Euler angle); ``CartPoleHorizonModel(horizon=11)
+.unsafe_actions`` (eleven states; measured as ``horizon=10`` under 0.1.0's count, which
+left the action out) 32 µs from a fixed state (was 101; 20 exact steps instead of 22)
+and 21 µs per query along a trajectory (was 102; the controller's branch reuses the
+previous query's rollout and takes one step instead of ten).
 """
 
 from __future__ import annotations
@@ -133,18 +141,23 @@ class CartPoleHorizonModel:
     """Horizon oracle: an action is unsafe iff a backup controller cannot then keep the
     pole safe.
 
-    After ``action``, the model follows ``backup`` for ``horizon`` more steps; the action
-    is unsafe iff one of these ``horizon + 1`` next states has ``|theta| >
-    unsafe_angle``. Exact with respect to the environment's own step (it runs
-    :meth:`CartPoleSim.peek`).
+    The action is step 1; the model then follows ``backup`` for ``horizon - 1`` more
+    steps, and the action is unsafe iff one of these ``horizon`` next states has
+    ``|theta| > unsafe_angle``: "unsafe within ``horizon`` steps", counted as the
+    horizon labels and the formal analysis count (the module docstring). Exact with
+    respect to the environment's own step (it runs :meth:`CartPoleSim.peek`).
 
     Parameters
     ----------
     params : CartPoleParams or None
         Must match the environment's.
     setup : {"full", "controlled"}
-    horizon : int
-        >= 0 steps of the backup controller after the action.
+    horizon : int, default 10
+        >= 1 steps looked at, the action being step 1 (shieldkit's one horizon
+        convention, see the module docstring): the action, then ``horizon - 1`` steps
+        of the backup controller. ``horizon=1`` is :class:`CartPoleModel`. In 0.1.0 it
+        counted the backup's steps only (0.1.0's ``horizon=H`` is ``horizon=H + 1``
+        now); files saved by 0.1.0 load with their look-ahead unchanged.
     backup : callable or None
         ``state -> action`` with ``state`` an ndarray of shape (4,); None for
         :class:`BalanceController` (with its default gain), which runs on an inlined
@@ -174,8 +187,9 @@ class CartPoleHorizonModel:
     ) -> None:
         self.params = _check_params(params)
         self.setup = _check_setup(setup)
-        if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon < 0:
-            raise InvalidInputError(f"horizon == {horizon!r}, must be an int >= 0")
+        if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon < 1:
+            raise InvalidInputError(f"horizon == {horizon!r}, must be an int >= 1 (the "
+                                    f"action is step 1)")
         if backup is not None and not callable(backup):
             raise InvalidInputError(f"backup == {backup!r}, must be callable or None")
         self.horizon = int(horizon)
@@ -193,24 +207,35 @@ class CartPoleHorizonModel:
         return state
 
     def to_config(self) -> dict[str, Any]:
-        """JSON-able constructor arguments; only the default :class:`BalanceController`
-        backup (any gain) can be described as data."""
+        """JSON-able description; only the default :class:`BalanceController` backup
+        (any gain) can be described as data.
+
+        The look-ahead is stored as ``backup_steps`` (``horizon - 1``), a count no
+        release reads two ways: 0.1.0 stored the same number as ``"horizon"``, so its
+        files keep their look-ahead (:meth:`from_config`), and 0.1.0 refuses a newer
+        file instead of looking one step further.
+        """
         if type(self.backup) is not BalanceController:
             raise TypeError(f"backup == {self.backup!r} cannot be saved as data")
         return {"params": dataclasses.asdict(self.params), "setup": self.setup,
-                "horizon": self.horizon, "backup_gain": self.backup.gain}
+                "backup_steps": self.horizon - 1, "backup_gain": self.backup.gain}
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> CartPoleHorizonModel:
-        return cls(CartPoleParams(**config["params"]), config["setup"], config["horizon"],
-                   BalanceController(config["backup_gain"]))
+        """The model :meth:`to_config` describes (or a 0.1.0 file's, whose ``"horizon"``
+        counted the backup's steps only)."""
+        backup_steps = config["backup_steps"] if "backup_steps" in config else config[
+            "horizon"]
+        return cls(CartPoleParams(**config["params"]), config["setup"],
+                   int(backup_steps) + 1, BalanceController(config["backup_gain"]))
 
     def __repr__(self) -> str:
         return (f"CartPoleHorizonModel(setup={self.setup!r}, horizon={self.horizon}, "
                 f"backup={self.backup!r})")
 
     def is_unsafe(self, state: Any, action: int) -> bool:
-        """True iff the unsafe set is reached within the horizon after ``action``."""
+        """True iff the unsafe set is reached within ``horizon`` steps, ``action`` the
+        first."""
         return self._reaches_unsafe(_state_floats(state), action)
 
     def unsafe_actions(self, state: Any) -> np.ndarray:
@@ -220,19 +245,20 @@ class CartPoleHorizonModel:
 
     def _reaches_unsafe(self, state: tuple[float, float, float, float], action: int) -> bool:
         limit = self.params.unsafe_angle
+        backup_steps = self.horizon - 1  # after the action, step 1
         backup = self.backup
         sim = self._sim
         if type(backup) is BalanceController:
             # The default controller runs inlined: a call and an array per step would
             # cost more than the physics.
-            if not sim._euler_angle or self.horizon == 0:
-                return sim._rollout_unsafe(state, action, self.horizon, backup.gain, limit)
+            if not sim._euler_angle or backup_steps == 0:
+                return sim._rollout_unsafe(state, action, backup_steps, backup.gain, limit)
             return self._reaches_unsafe_memo(state, action, backup.gain, limit)
         peek = self._sim.peek_tuple
         s = peek(state, action)
         if abs(s[2]) > limit:
             return True
-        for _ in range(self.horizon):
+        for _ in range(backup_steps):
             s = peek(s, backup(np.array(s, dtype=np.float64)))
             if abs(s[2]) > limit:
                 return True
@@ -243,12 +269,13 @@ class CartPoleHorizonModel:
     ) -> bool:
         # Along a trajectory the next query is usually at the first state q1 of one of
         # this query's rollouts (peek equals step bit for bit), and its rollout under the
-        # controller's own action there is that rollout shifted by one: q2..qH are known,
-        # one step gives q(H+1) and Euler's update the last angle. The memo keeps the
+        # controller's own action there is that rollout shifted by one: q2..qB are known
+        # (B = backup steps = horizon - 1), one step gives q(B+1) and Euler's update the
+        # last angle. The memo keeps the
         # latest rollouts' stepped states, keyed by their first state and matched bit
         # for bit, so the answer is the one a full rollout gives.
         sim = self._sim
-        horizon = self.horizon
+        steps = self.horizon - 1
         force_mag = sim._force_mag
         force = _force(action, force_mag)
         x, x_dot, theta, theta_dot = state
@@ -264,20 +291,20 @@ class CartPoleHorizonModel:
             if first_unsafe:
                 first_unsafe -= 1
             else:
-                # known[-1] is qH; one step from it under the rule, then Euler's angle.
+                # known[-1] is qB; one step from it under the rule, then Euler's angle.
                 x, x_dot, theta, theta_dot = known[-1]
                 more = sim._rollout_euler(
                     x, x_dot, theta, theta_dot,
                     force_mag if theta + gain * theta_dot > 0.0 else -force_mag,
                     1, gain, limit, trajectory,
                 )
-                first_unsafe = horizon - 1 + more if more else 0
+                first_unsafe = steps - 1 + more if more else 0
         else:
             if not -math.pi <= theta < math.pi:
                 theta = sim._wrap(theta)
             trajectory = []
             first_unsafe = sim._rollout_euler(
-                x, x_dot, theta, theta_dot, force, horizon, gain, limit, trajectory
+                x, x_dot, theta, theta_dot, force, steps, gain, limit, trajectory
             )
         if trajectory:
             if len(memo) >= 6:  # the last three queries' rollouts or more

@@ -75,6 +75,7 @@ def test_horizon_model_discriminates():
 
 
 def test_horizon_model_agrees_with_rollout():
+    """horizon=5: the action (step 1), then 4 steps of the backup."""
     model = CartPoleHorizonModel(horizon=5)
     sim = CartPoleSim()
     ctl = BalanceController()
@@ -84,19 +85,82 @@ def test_horizon_model_agrees_with_rollout():
             sim.set_state(s)
             nxt = sim.step(a)
             unsafe = abs(nxt[2]) > sim.params.unsafe_angle
-            for _ in range(5):
+            for _ in range(4):
                 nxt = sim.step(ctl(nxt))
                 unsafe |= abs(nxt[2]) > sim.params.unsafe_angle
             assert model.is_unsafe(s, a) == unsafe
 
 
+def _labels_of_a_rollout(sim, state, action, steps):
+    """The horizon labels (``horizon_labels``, horizon ``steps``) of the first step of
+    an episode that takes ``action`` in ``state`` and then follows the backup."""
+    from shieldkit.evaluation import horizon_labels
+
+    ctl = BalanceController()
+    sim.set_state(state)
+    nxt, unsafe = sim.step(action), []
+    for t in range(steps):
+        if t:
+            nxt = sim.step(ctl(nxt))
+        unsafe.append(bool(abs(nxt[2]) > sim.params.unsafe_angle))
+    return horizon_labels(unsafe, np.zeros(steps, dtype=int), steps)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 4, 10])
+def test_horizon_counts_as_the_labels_count(horizon):
+    """Issue 18, item 4: one convention. ``CartPoleHorizonModel(horizon=H)`` flags an
+    action exactly when the horizon-H label of taking it (then the backup) is True; with
+    H + 1 states (0.1.0's count) some of these states disagree."""
+    model = CartPoleHorizonModel(horizon=horizon)
+    one_further = CartPoleHorizonModel(horizon=horizon + 1)
+    sim = CartPoleSim()
+    rng = np.random.default_rng(30 + horizon)
+    differs = 0
+    # fast poles: the backup fails late in some rollouts, at step H + 1 in a few
+    for s in random_states(rng, 300, theta=0.3, velocity=4.0):
+        for a in (0, 1):
+            label = _labels_of_a_rollout(sim, s, a, horizon)[0]
+            assert model.is_unsafe(s, a) == label, (s, a)
+            differs += one_further.is_unsafe(s, a) != label
+    assert differs > 0
+
+
+def test_horizon_one_is_the_one_step_model():
+    one_step, horizon_one = CartPoleModel(), CartPoleHorizonModel(horizon=1)
+    rng = np.random.default_rng(8)
+    states = random_states(rng, 300, theta=0.5, velocity=2.0)
+    got = np.array([horizon_one.unsafe_actions(s) for s in states])
+    np.testing.assert_array_equal(got, [one_step.unsafe_actions(s) for s in states])
+    assert got.any() and not got.all()
+
+
 def test_argument_validation():
     with pytest.raises(InvalidInputError, match="horizon == -1"):
         CartPoleHorizonModel(horizon=-1)
+    with pytest.raises(InvalidInputError, match=r"horizon == 0, must be an int >= 1 \(the "
+                                                r"action is step 1\)"):
+        CartPoleHorizonModel(horizon=0)
+
+
+def test_a_saved_look_ahead_is_kept():
+    """The description stores the backup's steps (``horizon - 1``): what 0.1.0 stored as
+    ``"horizon"``, so its files keep their look-ahead, and no key is read two ways."""
+    params = CartPoleParams()
+    model = CartPoleHorizonModel(params, "full", horizon=6, backup=BalanceController(0.4))
+    config = model.to_config()
+    assert config["backup_steps"] == 5 and "horizon" not in config
+    again = CartPoleHorizonModel.from_config(config)
+    assert repr(again) == repr(model) and again.horizon == 6
+    old = {"params": config["params"], "setup": "full", "horizon": 5, "backup_gain": 0.4}
+    from_0_1_0 = CartPoleHorizonModel.from_config(old)  # 0.1.0: 5 backup steps
+    assert from_0_1_0.horizon == 6
+    rng = np.random.default_rng(9)
+    for s in random_states(rng, 100, theta=0.4, velocity=2.0):
+        assert np.array_equal(from_0_1_0.unsafe_actions(s), model.unsafe_actions(s))
 
 
 @pytest.mark.parametrize("setup", SETUPS)
-@pytest.mark.parametrize("horizon", [0, 1, 10])
+@pytest.mark.parametrize("horizon", [1, 2, 11])
 def test_fast_rollout_equals_chained_peeks(setup, horizon):
     """The inlined horizon rollout (angle checked before stepping) answers what chaining
     peek with the controller as a plain callable answers."""
@@ -141,7 +205,7 @@ def test_non_euler_rollout_path():
 
 
 @pytest.mark.parametrize("setup", SETUPS)
-@pytest.mark.parametrize("horizon", [1, 2, 10])
+@pytest.mark.parametrize("horizon", [2, 3, 11])  # the memo needs a backup step
 def test_horizon_memo_along_trajectories_equals_fresh_rollouts(setup, horizon):
     """Queried along the environment's own trajectory (where the memo of the previous
     query's rollouts is used), the model answers what a fresh model answers."""
