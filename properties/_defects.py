@@ -30,8 +30,36 @@ class LastOutcomeWins(TransitionTableModel):
 class ForgetsTheCharge(RiskBudgetShield):
     """Defect: the update forgets to subtract q(s, a): b' = min(1, v(s') + b)."""
 
-    def _budget_at(self, s):
-        if self._pending is not None:
-            self._pending = None
-            self.budget = min(1.0, self._v_list[s] + self.budget)
-        return super()._budget_at(s)
+    def next_memory(self, memory, observation, action, next_observation, info):
+        return min(1.0, self._v_list[self._index(next_observation)] + memory)
+
+
+# --------------------------------------------------------------------------- specifications
+from shieldkit.specs import PastCompiler, StateLabels  # noqa: E402 - appended section
+
+
+class DropsYesterday(PastCompiler):
+    """Defect: the monitor evaluates ``Y a`` (and ``Z a``) as ``a`` now, forgetting the
+    step before (the remembered value is ignored)."""
+
+    def yesterday(self, memory, now):
+        return now.copy()
+
+
+class LabelsTheStateLeft(StateLabels):
+    """Defect: the product's automaton reads the label of the state *left* (the row's
+    state) instead of the state entered (the column's)."""
+
+    def outcome_letters(self, mdp):
+        letters = self.state_letters(mdp.n_states)
+        sources = np.repeat(np.arange(mdp.n_states * mdp.n_actions),
+                            np.diff(mdp.transitions.indptr)) // mdp.n_actions
+        return letters[sources]
+
+
+class SkipsTheInitialLabel(StateLabels):
+    """Defect: the product starts as if nothing were true in the initial state (its label
+    is never read)."""
+
+    def initial_letters(self, mdp):
+        return np.zeros(mdp.n_states, dtype=np.int64)

@@ -25,20 +25,20 @@ PACKAGE = Path(__file__).resolve().parents[1] / "shieldkit"
 #: Lowest first; each layer is a list of groups, each group a set of top-level names.
 LAYERS: list[list[set[str]]] = [
     [{"errors"}],
-    [{"_validation"}, {"_seeding"}, {"_io"}, {"_threads"}, {"_config"}, {"_moved"},
-     {"_lazy"}, {"types"}],
-    [{"features"}, {"discretize"}, {"fallback"}, {"persistence"}],
+    [{"_validation"}, {"_seeding"}, {"_io"}, {"_threads"}, {"_moved"},
+     {"_lazy"}, {"types"}, {"info"}],
+    [{"features"}, {"discretize"}, {"fallback"}, {"persistence", "_config"}],
     [{"predictors"}, {"envs"}, {"agents"}],
-    [{"decision", "_scoring", "_replacement", "_decision_table", "_batch", "shield",
-      "oracle_shields"}],
+    [{"shield", "oracle_shields"}],
     [{"evaluation"}, {"verification"}, {"wrappers"}, {"formal"}],
+    [{"specs"}],
     [{"learners"}],
     [{"calibration"}, {"testing"}, {"datasets"}],
     [{"experiments"}],
     [{"cli"}],
 ]
 #: Modules that forward moved names (they import only ``_moved``) and the entry points.
-FACADE = {"__init__", "__main__", "compare", "sweep", "verify"}
+FACADE = {"__init__", "__main__", "compare", "sweep", "verify", "decision"}
 #: Forwarding modules inside packages: (path relative to the package).
 FORWARDERS = {"envs/toy_text.py", "experiments/collect.py", "experiments/training.py",
               "experiments/figures.py"}
@@ -217,12 +217,13 @@ def test_an_upward_function_level_import_is_caught(tmp_path):
 
 
 def test_learners_sit_between_evaluation_and_the_tools():
-    """SB3 adapters use wrappers and evaluation's learner contract (both one layer down);
-    the tools above (calibration, testing, datasets) may use them."""
-    assert _position("shieldkit.learners.sb3")[0] == _position("shieldkit.wrappers.single")[0] + 1
+    """SB3 adapters use wrappers and evaluation's learner contract (below them, with the
+    specifications in between); the tools above (calibration, testing, datasets) may use
+    them."""
+    assert _position("shieldkit.learners.sb3")[0] == _position("shieldkit.wrappers.single")[0] + 2
     assert _position("shieldkit.learners.sb3")[0] == _position("shieldkit.testing")[0] - 1
     assert violations({"shieldkit.wrappers.single": {"shieldkit.learners.sb3"}}) == [
-        "shieldkit.wrappers.single (layer 5) imports shieldkit.learners.sb3 (layer 6): upward"]
+        "shieldkit.wrappers.single (layer 5) imports shieldkit.learners.sb3 (layer 7): upward"]
 
 
 def test_type_checking_imports_do_not_count(tmp_path):

@@ -67,6 +67,7 @@ PUBLIC_MODULES = (
     "shieldkit.learners.callbacks",
     "shieldkit.formal",
     "shieldkit.formal.storm",
+    "shieldkit.specs",
     "shieldkit.experiments",
     "shieldkit.experiments.reproduce",
     "shieldkit.experiments.configs",

@@ -33,6 +33,10 @@ from shieldkit.shield.decision import BatchDecision, Decision
 from shieldkit.shield.rows import Row, readonly
 
 
+#: Restricted table rows kept (one per table row and distinct restriction seen).
+MAX_RESTRICTED_ROWS = 100_000
+
+
 class StatefulShield(Shield, ABC):
     """A :class:`~shieldkit.shield.Shield` with one memory per sub-environment.
 
@@ -50,6 +54,9 @@ class StatefulShield(Shield, ABC):
         super().__init__(*args, **kwargs)
         self._memories: dict[int, Any] = {}
         self._awaiting: set[int] = set()  # decided, the step not observed yet
+        # Restricted rows of the table's rows, built once per (row, allowed actions): the
+        # table's rows live as long as the shield, so their ids are stable keys.
+        self._restricted: dict[tuple[int, bytes], Row] = {}
 
     def __copy__(self) -> StatefulShield:
         clone = object.__new__(type(self))
@@ -108,9 +115,18 @@ class StatefulShield(Shield, ABC):
         allowed = self.restrict(memory, observation, row)
         if allowed is None:
             return row
+        cached = row.fixed is not None  # a table row
+        if cached:
+            key = (id(row), allowed.tobytes())
+            restricted = self._restricted.get(key)
+            if restricted is not None:
+                return restricted
         mask = readonly(row.permitted & allowed)
-        return Row(row.risk, mask, self._scorer.candidates_of(mask), row.available,
-                   row.risk_values)
+        restricted = Row(row.risk, mask, self._scorer.candidates_of(mask), row.available,
+                         row.risk_values, cached=cached)
+        if cached and len(self._restricted) < MAX_RESTRICTED_ROWS:
+            self._restricted[key] = restricted
+        return restricted
 
     def decide(self, observation: Any, action: int, *legacy: Any, preferences: Any = None,
                action_mask: Any = None, scores: Any = None, env: int = 0) -> Decision:

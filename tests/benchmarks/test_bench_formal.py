@@ -256,14 +256,56 @@ def test_formal_precomputed_decide(benchmark, frozen_lake, name, case):
 
 
 def test_risk_budget_step(benchmark, frozen_lake):
-    """One step of the risk-budget shield: the budget update for the previous step and
-    the decision against the new budget (the shield keeps per-episode state)."""
+    """One step of the risk-budget shield: the decision against the remaining budget and
+    the budget's update by the executed step (observe; the shield keeps per-episode
+    state)."""
     _, mdp = frozen_lake
     shield = RiskBudgetShield(mdp, 0.2)
     shield.start_episode(0)
 
     def step():
-        return shield.decide(EDGE_STATE, EDGE_ACTION)
+        decision = shield.decide(EDGE_STATE, EDGE_ACTION)
+        shield.observe(EDGE_STATE, decision.action, EDGE_STATE)
+        return decision
 
     decision = measure(benchmark, DECISION_GROUP, step)
     assert 0.0 <= shield.budget <= 1.0 and decision.action in range(4)
+
+
+@pytest.fixture(scope="session")
+def specification():
+    """FrozenLake 8x8 with "never step on row 7's first four cells after visiting row 3"
+    (a past-time safety property), its product and the runtime shield."""
+    from shieldkit.specs import absence_after, frozen_lake_labels, product, toy_text_mdp
+
+    env = gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True)
+    mdp, terminal = toy_text_mdp(env, frozen_lake_holes(env))
+    labels = frozen_lake_labels(env, {"visited": [(3, c) for c in range(8)],
+                                      "forbidden": [(7, c) for c in range(4)]})
+    return product(mdp, absence_after("visited", "forbidden"), labels,
+                   terminal_states=terminal)
+
+
+@pytest.mark.parametrize("case", ["permitted", "blocked"])
+def test_specification_step(benchmark, specification, case):
+    """One step of the specification shield: the decision in the current product state
+    and the automaton's update by the executed step (observe: the labeller and the
+    automaton's table)."""
+    from shieldkit.specs.shield import SpecificationShield
+
+    shield = SpecificationShield(specification, 0.1, 10)
+    shield.start_episode(EDGE_STATE)
+    allowed = shield.safe_actions(EDGE_STATE)
+    blocked = [a for a in range(4) if a not in allowed.tolist()]
+    if case == "blocked" and not blocked:
+        pytest.skip("every action permitted in the edge state")
+    action = int(allowed[0]) if case == "permitted" else blocked[0]
+
+    def step():
+        decision = shield.decide(EDGE_STATE, action)
+        shield.observe(EDGE_STATE, decision.action, EDGE_STATE)
+        return decision
+
+    decision = measure(benchmark, DECISION_GROUP, step)
+    assert decision.overridden == (case == "blocked")
+    assert shield.automaton_state() is not None
