@@ -183,6 +183,11 @@ class RiskBudgetShield(StatefulShield):
         """The bound in force for sub-environment 0's episode."""
         return self._bounds.get(0)
 
+    def memory_info(self, *, env: int = 0) -> dict[str, Any]:
+        """``{"budget": the remaining budget}`` of sub-environment ``env`` (None before its
+        first episode)."""
+        return {"budget": self._memories.get(env)}
+
     def budget_at(self, observation: Any = None, *, env: int = 0) -> float:
         """The budget a decision in sub-environment ``env`` uses (``observation`` is
         accepted for the old signature and ignored: the budget is charged by

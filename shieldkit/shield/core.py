@@ -214,6 +214,11 @@ class Shield:
         executed action and the next observation (and the step's ``info``). A stateless
         shield has nothing to update."""
 
+    def memory_info(self, *, env: int = 0) -> dict[str, Any]:
+        """What sub-environment ``env``'s episode state says, for ``info["shield"]`` (the
+        wrappers add it after every step): empty for a stateless shield."""
+        return {}
+
     # ------------------------------------------------------------------ scoring
     def _row(self, observation: Any, action_mask: Any, scores: Any, env: int) -> Row:
         """The scored row a decision in ``observation`` reads: from ``scores`` if the

@@ -145,6 +145,14 @@ class SpecificationShield(StatefulShield):
                 f"executed step")
         return memory
 
+    def memory_info(self, *, env: int = 0) -> dict[str, Any]:
+        """``{"automaton_state": q, "product_state": index}`` of sub-environment ``env``
+        (None for both once its episode left the product, or before it started)."""
+        memory = self._memories.get(env)
+        if memory is None:
+            return {"automaton_state": None, "product_state": None}
+        return {"automaton_state": self.product.pair(memory)[1], "product_state": memory}
+
     def automaton_state(self, env: int = 0) -> int | None:
         """Sub-environment ``env``'s automaton state (None once its episode left the
         product)."""

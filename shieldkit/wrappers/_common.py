@@ -2,24 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 from gymnasium import spaces
 
 from shieldkit.errors import InvalidInputError
 from shieldkit.shield import Shield, check_n_actions
+from shieldkit.types import PreferenceSource, UnsafePredicate
 
-#: ``unsafe(state, action, next_state, reward) -> bool``: whether a transition was unsafe
-#: (a next-state predicate ignores ``reward``; a reward one, such as
-#: :func:`~shieldkit.envs.transition_table.cliff_fall`, reads it).
-UnsafePredicate = Callable[[Any, int, Any, float], bool]
-
-#: ``preferences(observation) -> array (n_actions,)``: the learner's preference per action
-#: (Q-values, action probabilities), so that the "best" fallback executes the learner's
-#: best permitted action.
-PreferenceSource = Callable[[Any], Any]
-
+__all__ = ["PreferenceSource", "UnsafePredicate", "check_callable", "check_shield",
+           "observation_row"]
 
 def check_shield(shield: Any, action_space: Any, where: str) -> Shield:
     """``shield`` if it is a Shield for a ``Discrete(n)`` space starting at 0, else raise."""

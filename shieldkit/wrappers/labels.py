@@ -14,6 +14,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 
 from shieldkit.errors import InvalidInputError
+from shieldkit.info import COST, GOAL, UNSAFE
 from shieldkit.wrappers._common import UnsafePredicate, check_callable
 from shieldkit.wrappers.single import step_cost
 
@@ -45,14 +46,14 @@ class LabelUnsafe(gym.Wrapper, gym.utils.RecordConstructorArgs):
               ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = obs
-        info.setdefault("unsafe", False)
-        info.setdefault("cost", 0.0)
+        info.setdefault(UNSAFE, False)
+        info.setdefault(COST, 0.0)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         step_cost(info, self.unsafe, self._obs, action, next_obs, reward)
-        info.setdefault("unsafe", info["cost"] > 0)
-        info.setdefault("goal", bool(terminated) and not info["unsafe"])
+        info.setdefault(UNSAFE, info[COST] > 0)
+        info.setdefault(GOAL, bool(terminated) and not info[UNSAFE])
         self._obs = next_obs
         return next_obs, reward, terminated, truncated, info

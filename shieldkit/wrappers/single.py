@@ -15,6 +15,18 @@ import gymnasium as gym
 import numpy as np
 
 from shieldkit.errors import InvalidInputError
+from shieldkit.info import (
+    COST,
+    EXECUTED,
+    INTERVENED,
+    NO_SAFE_ACTION,
+    PROPOSED,
+    RISK,
+    SHIELD,
+    UNSAFE,
+    action_mask_of,
+    safety_info,
+)
 from shieldkit.shield import Shield
 from shieldkit.shield.decision import Decision
 from shieldkit.wrappers._common import (
@@ -30,16 +42,14 @@ def step_cost(info: dict[str, Any], unsafe: UnsafePredicate | None, obs: Any, ac
               next_obs: Any, reward: Any) -> None:
     """Add ``info["cost"]`` (and ``info["unsafe"]``) to one step's info unless the
     environment reports a cost: from ``info["unsafe"]``, else the predicate, else 0."""
-    if "cost" in info:
+    if COST in info:
         return
-    if "unsafe" in info:
-        info["cost"] = 1.0 if info["unsafe"] else 0.0
+    if UNSAFE in info:
+        info[COST] = 1.0 if info[UNSAFE] else 0.0
     elif unsafe is not None:
-        flag = bool(unsafe(obs, action, next_obs, reward))
-        info["unsafe"] = flag
-        info["cost"] = 1.0 if flag else 0.0
+        info.update(safety_info(bool(unsafe(obs, action, next_obs, reward))))
     else:
-        info["cost"] = 0.0
+        info[COST] = 0.0
 
 
 def _is_index(action: Any, n: int) -> bool:
@@ -81,7 +91,10 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
       (array (n_actions,), the predicted P(unsafe) of every action in the observation
       the decision was made in), ``intervened`` (bool, ``executed != proposed``) and
       ``no_safe_action`` (bool: nothing was permitted; the shield's
-      ``when_none_permitted`` rule chose the executed action).
+      ``when_none_permitted`` rule chose the executed action), and what a stateful
+      shield's episode state is after the step (:meth:`Shield.memory_info
+      <shieldkit.shield.Shield.memory_info>`: a risk budget's ``budget``, a
+      specification's ``automaton_state``).
     - ``info["cost"]``: kept when the environment reports it; otherwise ``1.0`` if the
       step was unsafe (from ``info["unsafe"]`` if present, else the ``unsafe``
       predicate), else ``0.0``. Without either source nothing marks a step unsafe and
@@ -137,8 +150,7 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self.shield.start_episode(obs)
         self._obs = obs
-        mask = info.get("action_mask")
-        self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)
+        self._env_mask = action_mask_of(info, self._n_actions)
         self._needs_reset = False
         self._last_decision = None
         self._scored = None
@@ -155,13 +167,12 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         executed = decision.action
         next_obs, reward, terminated, truncated, info = self.env.step(executed)
         self.shield.observe(obs, executed, next_obs, info=info)
-        info["shield"] = {"proposed": decision.proposed, "executed": executed,
-                          "risk": decision.risk, "intervened": decision.overridden,
-                          "no_safe_action": decision.no_safe_action}
+        info[SHIELD] = {PROPOSED: decision.proposed, EXECUTED: executed, RISK: decision.risk,
+                        INTERVENED: decision.overridden,
+                        NO_SAFE_ACTION: decision.no_safe_action, **self.shield.memory_info()}
         step_cost(info, self.unsafe, obs, executed, next_obs, reward)
         self._obs = next_obs
-        mask = info.get("action_mask")
-        self._env_mask = None if mask is None else np.asarray(mask, dtype=bool)
+        self._env_mask = action_mask_of(info, self._n_actions)
         self._last_decision = decision
         return next_obs, reward, terminated, truncated, info
 

@@ -10,6 +10,18 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from shieldkit.errors import InvalidInputError
+from shieldkit.info import (
+    ACTION_MASK,
+    AUTORESET,
+    COST,
+    EXECUTED,
+    INTERVENED,
+    NO_SAFE_ACTION,
+    PROPOSED,
+    RISK,
+    SHIELD,
+    UNSAFE,
+)
 from shieldkit.shield import Shield
 from shieldkit.wrappers._common import (
     PreferenceSource,
@@ -68,7 +80,9 @@ class VectorShieldWrapper(VectorWrapper):
     -----
     ``info["shield"]`` holds arrays over sub-environments: ``proposed``, ``executed``
     (int64, (num_envs,)), ``risk`` (float64, (num_envs, n_actions); NaN in autoreset
-    rows), ``intervened``, ``no_safe_action``, ``autoreset`` (bool, (num_envs,));
+    rows), ``intervened``, ``no_safe_action``, ``autoreset`` (bool, (num_envs,)), and
+    each entry of a stateful shield's :meth:`~shieldkit.shield.Shield.memory_info` per
+    sub-environment (a risk budget's ``budget``, a specification's ``automaton_state``);
     ``info["_shield"]`` is all True. ``info["cost"]`` (float64, (num_envs,)) is kept or
     added as for :class:`ShieldWrapper`, with ``info["_cost"]``.
     """
@@ -95,7 +109,7 @@ class VectorShieldWrapper(VectorWrapper):
 
     # ------------------------------------------------------------------ env masks
     def _update_env_mask(self, info: dict[str, Any], rows: np.ndarray | None = None) -> None:
-        mask = info.get("action_mask")
+        mask = info.get(ACTION_MASK)
         if mask is None:
             if rows is None:
                 self._env_mask[:] = True
@@ -104,7 +118,7 @@ class VectorShieldWrapper(VectorWrapper):
                 self._env_mask[rows] = True
             return
         mask = np.asarray(mask, dtype=bool).reshape(self.num_envs, self._n_actions)
-        present = np.asarray(info.get("_action_mask", np.ones(self.num_envs, dtype=bool)),
+        present = np.asarray(info.get(f"_{ACTION_MASK}", np.ones(self.num_envs, dtype=bool)),
                              dtype=bool)
         if rows is not None:
             present = present & rows
@@ -186,15 +200,18 @@ class VectorShieldWrapper(VectorWrapper):
         next_obs, rewards, terminations, truncations, info = self.env.step(executed)
         self._advance_shield(obs, executed, next_obs, info, autoreset,
                              np.logical_or(terminations, truncations))
-        info["shield"] = {"proposed": batch.proposed, "executed": executed,
-                          "risk": scores[0], "intervened": batch.overridden,
-                          "no_safe_action": batch.no_safe_action, "autoreset": autoreset}
-        info["_shield"] = np.ones(self.num_envs, dtype=bool)
-        if "cost" not in info:
-            info["cost"] = self._costs(obs, executed, next_obs, rewards, info, autoreset)
-            info["_cost"] = np.ones(self.num_envs, dtype=bool)
+        info[SHIELD] = {PROPOSED: batch.proposed, EXECUTED: executed, RISK: scores[0],
+                        INTERVENED: batch.overridden, NO_SAFE_ACTION: batch.no_safe_action,
+                        AUTORESET: autoreset}
+        memories = [self.shield.memory_info(env=i) for i in range(self.num_envs)]
+        for key in memories[0]:
+            info[SHIELD][key] = np.array([memory[key] for memory in memories])
+        info[f"_{SHIELD}"] = np.ones(self.num_envs, dtype=bool)
+        if COST not in info:
+            info[COST] = self._costs(obs, executed, next_obs, rewards, info, autoreset)
+            info[f"_{COST}"] = np.ones(self.num_envs, dtype=bool)
         elif self.autoreset_mode == AutoresetMode.SAME_STEP and "final_info" in info:
-            self._final_values(info, "cost")
+            self._final_values(info, COST)
         ended = np.logical_or(terminations, truncations)
         self._obs = next_obs
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
@@ -241,14 +258,14 @@ class VectorShieldWrapper(VectorWrapper):
         final = (info.get("final_info") or {}) if same_step else {}
         ended = (np.asarray(info.get("_final_info", np.zeros(n, bool)), dtype=bool)
                  if same_step else np.zeros(n, dtype=bool))
-        if "unsafe" in info or "unsafe" in final:
+        if UNSAFE in info or UNSAFE in final:
             unsafe = np.zeros(n, dtype=bool)
-            if "unsafe" in info:
-                present = np.asarray(info.get("_unsafe", np.ones(n, bool)), dtype=bool)
-                unsafe[present] = np.asarray(info["unsafe"], dtype=bool)[present]
-            if "unsafe" in final:
-                present = np.asarray(final.get("_unsafe", ended), dtype=bool) & ended
-                unsafe[present] = np.asarray(final["unsafe"], dtype=bool)[present]
+            if UNSAFE in info:
+                present = np.asarray(info.get(f"_{UNSAFE}", np.ones(n, bool)), dtype=bool)
+                unsafe[present] = np.asarray(info[UNSAFE], dtype=bool)[present]
+            if UNSAFE in final:
+                present = np.asarray(final.get(f"_{UNSAFE}", ended), dtype=bool) & ended
+                unsafe[present] = np.asarray(final[UNSAFE], dtype=bool)[present]
             unsafe &= ~autoreset
             return unsafe.astype(np.float64)
         cost = np.zeros(n, dtype=np.float64)

@@ -41,6 +41,9 @@ class RunLimit(StatefulShield):
         allowed[RIGHT] = memory < LIMIT
         return allowed
 
+    def memory_info(self, *, env=0):
+        return {"run": self._memories.get(env)}
+
 
 def model():
     return TransitionTableModel.from_env(gym.make("CliffWalking-v1"), cliff_fall)
@@ -109,6 +112,10 @@ def test_shield_wrapper_drives_the_contract():
     for _ in range(120):
         *_, terminated, truncated, info = env.step(RIGHT)
         executed[-1].append(info["shield"]["executed"])
+        run = 0
+        for a in executed[-1]:
+            run = run + 1 if a == RIGHT else 0
+        assert info["shield"]["run"] == run  # the memory after the step, in info
         if terminated or truncated:
             env.reset()
             executed.append([])

@@ -122,6 +122,7 @@ def test_the_vector_wrapper_runs_one_automaton_per_sub_environment(spec):
             if not (terminated[i] or truncated[i]):
                 expected = int(spec.monitor.run(runs[i])[-1])
                 assert shield.automaton_state(env=i) == expected, (i, runs[i])
+                assert info["shield"]["automaton_state"][i] == expected
                 checked += 1
     assert checked > 200
     wrapped.close()
