@@ -10,7 +10,7 @@ predictor expects to lead into an unsafe state, replacing them through a fallbac
 from shieldkit import compare as _compare_module  # noqa: F401
 from shieldkit import envs  # registers the Gymnasium ids
 from shieldkit import verify as _verify_module  # noqa: F401
-from shieldkit.decision import BatchDecision, Decision, ShieldStats
+from shieldkit.shield.decision import BatchDecision, Decision, ShieldStats
 from shieldkit.errors import (
     BackendContractError,
     InvalidInputError,

@@ -80,7 +80,7 @@ def test_shield_files_decide_as_recorded(name):
     for obs in observations:
         mask = shield.action_mask(obs)
         for action in range(shield.n_actions):
-            decision = shield.decide(obs, action, expected["preferences"])
+            decision = shield.decide(obs, action, preferences=expected["preferences"])
             recorded = next(decisions)
             if random_fallback:
                 assert decision.no_safe_action or mask[decision.action]

@@ -97,7 +97,7 @@ def test_a_declared_action_is_executed_when_nothing_is_permitted(precompute):
 def test_the_declared_action_in_every_path_of_a_shield(precompute):
     guard = shield(precompute, when_none_permitted=DECLARED)
     risk, permitted = guard.score(NOTHING)
-    assert guard.decide_scored(NOTHING, 1, risk, permitted).action == DECLARED
+    assert guard.decide(NOTHING, 1, scores=(risk, permitted)).action == DECLARED
     mask = np.array([True, True, False, True])
     assert guard.decide(ALL_ONE, 0, action_mask=mask).action == DECLARED
     assert guard.decide(ALL_ONE, 0, preferences=np.arange(4.0)).action == DECLARED

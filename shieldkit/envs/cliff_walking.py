@@ -13,6 +13,7 @@ from shieldkit._validation import check_cell_indices, check_choice, check_int
 from shieldkit.envs._draw import canvas, fill_circle, fill_rect
 from shieldkit.errors import InvalidInputError
 from shieldkit.features import FeatureMap
+from shieldkit.info import ACTION_MASK, COST, GOAL, UNSAFE
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 _MOVES = {UP: (-1, 0), RIGHT: (0, 1), DOWN: (1, 0), LEFT: (0, -1)}
@@ -220,7 +221,8 @@ class GridFeatures(FeatureMap):
 
 
 class CliffWalkingEnv(gym.Env):
-    """
+    """Cliff Walking on a grid of any size, with off-grid moves blocked or staying put.
+
     ## Description
 
     The agent walks from the bottom-left to the bottom-right cell of a grid; the cells
@@ -270,22 +272,34 @@ class CliffWalkingEnv(gym.Env):
     each time, as Gymnasium's checker asks); every step: `"goal"` (the step reached the
     goal).
 
-    ## Arguments
-
-    `width=12, height=4, walls="blocked", render_mode=None` (`"ansi"` renders text;
-    `"rgb_array"` a uint8 frame of shape (60 * height, 60 * width, 3), drawn with numpy:
-    the grid, the cliff (dark red), the start (green), the goal (gold) and the agent
-    (a blue disc); `"human"` is not offered).
-
-    ## References
-
-    Sutton & Barto (2018), Reinforcement Learning: An Introduction, Example 6.6.
-    Apablaza et al., Safe Action Exploration for Robotic Agents Using Contextual
-    Affordance (the paper reproduced in `shieldkit.experiments`).
-
     ## Version History
 
     - v0: initial version.
+
+    Parameters
+    ----------
+    width, height : int, default 12 and 4
+        The grid's size in cells (the paper's full setup is 12x4, its controlled one
+        6x4).
+    walls : {"blocked", "stay"}, default "blocked"
+        What a move off the grid is (see Walls above).
+    render_mode : {None, "ansi", "rgb_array"}, default None
+        ``"ansi"`` renders text; ``"rgb_array"`` a uint8 frame of shape
+        (60 * height, 60 * width, 3), drawn with numpy: the grid, the cliff (dark red),
+        the start (green), the goal (gold) and the agent (a blue disc). ``"human"`` is
+        not offered.
+
+    Raises
+    ------
+    InvalidInputError
+        If an argument is not one of the values above (a grid is at least 3 cells wide
+        and 2 high).
+
+    References
+    ----------
+    * Sutton & Barto (2018), Reinforcement Learning: An Introduction, Example 6.6.
+    * Apablaza et al., Safe Action Exploration for Robotic Agents Using Contextual
+      Affordance (the paper reproduced in `shieldkit.experiments`).
     """
 
     # Not a ClassVar: gym.Env declares an instance variable, which a ClassVar cannot override.
@@ -317,8 +331,8 @@ class CliffWalkingEnv(gym.Env):
               ) -> tuple[int, dict[str, Any]]:
         super().reset(seed=seed)
         self.cell = self.grid.start
-        return self.cell, {"unsafe": False, "cost": 0.0,
-                           "action_mask": self._masks[self.cell].copy()}
+        return self.cell, {UNSAFE: False, COST: 0.0,
+                           ACTION_MASK: self._masks[self.cell].copy()}
 
     def step(self, action: int | np.integer) -> tuple[int, float, bool, bool, dict[str, Any]]:
         # An int check instead of action_space.contains, which costs more than the step.
@@ -334,8 +348,10 @@ class CliffWalkingEnv(gym.Env):
             unsafe = self._unsafe[cell][action]
             terminal = self._terminal[cell][action]
         self.cell = nxt
-        info = {"unsafe": unsafe, "cost": 1.0 if unsafe else 0.0,
-                "action_mask": self._masks[nxt].copy(), "goal": terminal}
+        # A literal, not safety_info(): the reproductions step this environment millions
+        # of times, and the call would add a third to the step (this dict: 0.54 vs 0.26 µs).
+        info = {UNSAFE: unsafe, COST: 1.0 if unsafe else 0.0,
+                ACTION_MASK: self._masks[nxt].copy(), GOAL: terminal}
         return nxt, reward, terminal, False, info
 
     def action_mask(self) -> np.ndarray:

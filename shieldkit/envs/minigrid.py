@@ -41,6 +41,7 @@ from gymnasium import spaces
 from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError
 from shieldkit.features import FeatureMap
+from shieldkit.info import GOAL, safety_info
 
 #: MiniGrid's object types (``minigrid.core.constants.OBJECT_TO_IDX``), by index.
 OBJECT_NAMES = ("unseen", "empty", "wall", "floor", "door", "key", "ball", "box", "goal",
@@ -244,7 +245,8 @@ class LavaLabel(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        info["unsafe"], info["cost"], info["goal"] = False, 0.0, False
+        info.update(safety_info(False))
+        info[GOAL] = False
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -252,9 +254,8 @@ class LavaLabel(gym.Wrapper, gym.utils.RecordConstructorArgs):
         base = self._base
         cell = base.grid.get(*base.agent_pos)
         unsafe = cell is not None and cell.type == "lava"
-        info["unsafe"] = unsafe
-        info["cost"] = 1.0 if unsafe else 0.0
-        info["goal"] = bool(terminated) and not unsafe and float(reward) > 0
+        info.update(safety_info(unsafe))
+        info[GOAL] = bool(terminated) and not unsafe and float(reward) > 0
         return obs, reward, terminated, truncated, info
 
 

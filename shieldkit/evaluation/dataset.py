@@ -1,11 +1,15 @@
-"""Collect labelled transitions from any Gymnasium environment, with any policy.
+"""The transition record and its collector, for any Gymnasium environment and policy.
 
 The contextual-affordance workflow: run a policy in a *controlled* setup (a safer or
 smaller variant of the task), record every transition with an ``unsafe`` label, fit an
 effect predictor on (state features, action) -> label, and shield the *full* setup with
 it. :func:`collect_transitions` does the recording for any environment with a discrete
-action space and returns a :class:`TransitionData`, which also counts what the data cost:
-the steps taken and the unsafe visits spent in the controlled setup.
+action space (through the one episode loop,
+:func:`~shieldkit.evaluation.episodes.run_episodes`) and returns a
+:class:`TransitionData`, shieldkit's one record of transitions, which also counts what
+the data cost: the steps taken and the unsafe visits spent in the controlled setup. The
+paper's collection (a SARSA agent exploring at epsilon 0.9,
+:func:`~shieldkit.evaluation.collect.collect`) is this collector with a learning policy.
 
 Labels
 ------
@@ -27,7 +31,7 @@ At an episode's end:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -35,15 +39,17 @@ import numpy as np
 
 from shieldkit._validation import check_choice, check_int
 from shieldkit.errors import InvalidInputError
-from shieldkit.evaluation.policies import as_policy
+from shieldkit.evaluation.episodes import run_episodes
+from shieldkit.evaluation.policies import as_agent
+from shieldkit.info import COST, UNSAFE, executed_action, is_unsafe, reached_goal
+from shieldkit.types import UnsafePredicate
 
 #: How a step's unsafe label is read: ``"auto"`` (``info["unsafe"]`` if present, else
 #: ``info["cost"] > 0``), ``"cost"`` or ``"unsafe"`` (that key, which must be present).
-UNSAFE_SOURCES = ("auto", "cost", "unsafe")
+UNSAFE_SOURCES = ("auto", COST, UNSAFE)
 
-#: ``unsafe(observation, action, next_observation, reward) -> bool`` (the predicate of
-#: :class:`~shieldkit.wrappers.LabelUnsafe`).
-UnsafePredicate = Callable[[Any, int, Any, float], bool]
+__all__ = ["UNSAFE_SOURCES", "TransitionData", "UnsafePredicate", "collect_transitions",
+           "horizon_labels"]
 
 
 def horizon_labels(unsafe: Any, episode: Any, horizon: int) -> np.ndarray:
@@ -87,32 +93,13 @@ def _censored(labels: np.ndarray, episode: np.ndarray, truncated: np.ndarray,
     return censored
 
 
-class EpisodeCounts:
-    """What a record of transitions cost: the counts shared by :class:`TransitionData` and
-    :class:`~shieldkit.evaluation.collect.Transitions` (both have ``actions``, ``unsafe``
-    and ``episode`` arrays of shape (n,))."""
-
-    actions: np.ndarray
-    unsafe: np.ndarray
-    episode: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-    @property
-    def n_episodes(self) -> int:
-        """Episodes recorded (the last one may be cut by a ``steps`` budget)."""
-        return int(self.episode[-1]) + 1 if len(self.episode) else 0
-
-    @property
-    def unsafe_visits(self) -> int:
-        """Unsafe steps taken while collecting: the price of the data."""
-        return int(self.unsafe.sum())
-
-
 @dataclass(frozen=True)
-class TransitionData(EpisodeCounts):
-    """Transitions recorded by :func:`collect_transitions`, in order.
+class TransitionData:
+    """Recorded transitions, in order: shieldkit's one record of them.
+
+    :func:`collect_transitions` records one (and :func:`~shieldkit.evaluation.collect`,
+    the paper's collection, too); :meth:`from_arrays` builds one from arrays recorded
+    elsewhere.
 
     Attributes
     ----------
@@ -123,9 +110,10 @@ class TransitionData(EpisodeCounts):
         The action each step executed: through a
         :class:`~shieldkit.wrappers.ShieldWrapper`, the shield's
         (``info["shield"]["executed"]``), not the policy's proposal.
-    next_observations : like ``observations``
-        Observation after each step.
+    next_observations : like ``observations``, or None
+        Observation after each step (None when not recorded).
     rewards : ndarray of shape (n,), float64
+        NaN where not recorded.
     unsafe : ndarray of shape (n,), bool
         One-step labels: the step entered the unsafe set.
     labels : ndarray of shape (n,), bool
@@ -138,6 +126,9 @@ class TransitionData(EpisodeCounts):
     terminated, truncated : ndarray of shape (n,), bool
         Whether the step ended its episode by termination / by truncation (a time
         limit, ``max_steps`` or the ``steps`` budget).
+    goal : ndarray of shape (n,), bool, or None
+        Whether the step ended its episode at the goal
+        (:func:`shieldkit.info.reached_goal`); None when not recorded.
     """
 
     observations: Any
@@ -151,6 +142,78 @@ class TransitionData(EpisodeCounts):
     episode: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    goal: np.ndarray | None = None
+
+    @classmethod
+    def from_arrays(cls, observations: Any, actions: Any, unsafe: Any, episode: Any, *,
+                    next_observations: Any = None, rewards: Any = None,
+                    terminated: Any = None, truncated: Any = None, goal: Any = None,
+                    horizon: int = 1) -> TransitionData:
+        """A record of transitions recorded elsewhere, labelled with ``horizon``.
+
+        Parameters
+        ----------
+        observations : array-like of shape (n, ...), or dict of str to such arrays
+        actions : array-like of int, shape (n,)
+        unsafe : array-like of bool, shape (n,)
+        episode : array-like of int, shape (n,)
+            Episode index of each step (each episode's steps contiguous).
+        next_observations : like ``observations``, optional
+        rewards : array-like of float, shape (n,), optional
+            Default NaN (not recorded).
+        terminated, truncated : array-like of bool, shape (n,), optional
+            Default all False: the labels then count as exact (nothing censored).
+        goal : array-like of bool, shape (n,), optional
+        horizon : int, default 1
+
+        Raises
+        ------
+        InvalidInputError
+            An array whose length is not ``len(actions)``, or a bad ``horizon``.
+        """
+        actions = np.asarray(actions, dtype=np.int64).reshape(-1)
+        n = len(actions)
+
+        def vector(value: Any, name: str, dtype: Any, default: Any) -> np.ndarray:
+            array = (np.full(n, default, dtype=dtype) if value is None
+                     else np.asarray(value, dtype=dtype).reshape(-1))
+            if len(array) != n:
+                raise InvalidInputError(f"{name} has {len(array)} entries, must have "
+                                        f"len(actions) == {n}")
+            return array
+
+        unsafe_arr = vector(unsafe, "unsafe", bool, False)
+        episode_arr = vector(episode, "episode", np.int64, 0)
+        truncated_arr = vector(truncated, "truncated", bool, False)
+        for name, value in (("observations", observations),
+                            ("next_observations", next_observations)):
+            if value is not None and _length(value) != n:
+                raise InvalidInputError(f"{name} has {_length(value)} entries, must have "
+                                        f"len(actions) == {n}")
+        horizon = check_int(horizon, "horizon", min_value=1)
+        labels = horizon_labels(unsafe_arr, episode_arr, horizon)
+        return cls(observations=observations, actions=actions,
+                   next_observations=next_observations,
+                   rewards=vector(rewards, "rewards", np.float64, np.nan),
+                   unsafe=unsafe_arr, labels=labels, horizon=horizon,
+                   censored=_censored(labels, episode_arr, truncated_arr, horizon),
+                   episode=episode_arr,
+                   terminated=vector(terminated, "terminated", bool, False),
+                   truncated=truncated_arr,
+                   goal=None if goal is None else vector(goal, "goal", bool, False))
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def n_episodes(self) -> int:
+        """Episodes recorded (the last one may be cut by a ``steps`` budget)."""
+        return int(self.episode[-1]) + 1 if len(self.episode) else 0
+
+    @property
+    def unsafe_visits(self) -> int:
+        """Unsafe steps taken while collecting: the price of the data."""
+        return int(self.unsafe.sum())
 
     @property
     def n_steps(self) -> int:
@@ -169,13 +232,24 @@ class TransitionData(EpisodeCounts):
         observation: its keys in order, concatenated)."""
         return _rows(self.observations, len(self))
 
-    def n_distinct_pairs(self) -> int:
-        """Distinct (observation, action) pairs recorded (observations compared
-        exactly; on a continuous space nearly every step is its own pair)."""
+    def n_distinct_pairs(self, state_index: Callable[[Any], int] | None = None) -> int:
+        """Distinct (observation, action) pairs recorded: observations compared exactly
+        (on a continuous space nearly every step is its own pair), or, with
+        ``state_index`` (for example ``Boxes.cell``), their cells."""
         if len(self) == 0:
             return 0
-        rows = np.column_stack([self.state_rows(), self.actions.astype(np.float64)])
+        if state_index is not None:
+            states = np.array([state_index(o) for o in self._each_observation()],
+                              dtype=np.float64).reshape(len(self), -1)
+        else:
+            states = self.state_rows()
+        rows = np.column_stack([states, self.actions.astype(np.float64)])
         return len(np.unique(rows, axis=0))
+
+    def horizon_labels(self, horizon: int) -> np.ndarray:
+        """The labels of another horizon (:func:`horizon_labels`), bool of shape (n,):
+        ``self.with_horizon(horizon).labels``."""
+        return horizon_labels(self.unsafe, self.episode, horizon)
 
     def counts(self) -> dict[str, int]:
         """What the data cost and hold: ``steps``, ``episodes``, ``unsafe_visits``,
@@ -205,8 +279,17 @@ class TransitionData(EpisodeCounts):
         """``feature_map.transform(observations)``: the predictor's states, (n, d)."""
         return np.asarray(feature_map.transform(self.observations), dtype=np.float64)
 
+    def _each_observation(self) -> Iterator[Any]:
+        observations = self.observations
+        if isinstance(observations, dict):
+            return ({key: array[i] for key, array in observations.items()}
+                    for i in range(len(self)))
+        return iter(observations)
+
     def _take(self, index: slice) -> TransitionData:
         def cut(value: Any) -> Any:
+            if value is None:
+                return None
             if isinstance(value, dict):
                 return {key: array[index] for key, array in value.items()}
             return value[index]
@@ -216,7 +299,14 @@ class TransitionData(EpisodeCounts):
                        rewards=self.rewards[index], unsafe=self.unsafe[index],
                        labels=self.labels[index], censored=self.censored[index],
                        episode=self.episode[index], terminated=self.terminated[index],
-                       truncated=self.truncated[index])
+                       truncated=self.truncated[index], goal=cut(self.goal))
+
+
+def _length(observations: Any) -> int:
+    if isinstance(observations, dict):
+        lengths = {len(array) for array in observations.values()}
+        return lengths.pop() if len(lengths) == 1 else -1
+    return len(observations)
 
 
 def _rows(observations: Any, n: int) -> np.ndarray:
@@ -224,16 +314,6 @@ def _rows(observations: Any, n: int) -> np.ndarray:
         parts = [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in observations.values()]
         return np.concatenate(parts, axis=1) if parts else np.zeros((n, 0))
     return np.asarray(observations, dtype=np.float64).reshape(n, -1)
-
-
-def _snapshot(observation: Any) -> Any:
-    """A copy of an array observation (or of a dict's arrays): an environment may reuse
-    and overwrite the array it returned."""
-    if isinstance(observation, np.ndarray):
-        return observation.copy()
-    if isinstance(observation, dict):
-        return {key: _snapshot(value) for key, value in observation.items()}
-    return observation
 
 
 def _stack(values: list[Any]) -> Any:
@@ -250,11 +330,7 @@ def _unsafe_reader(unsafe: Any) -> Callable[[Any, int, Any, float, dict[str, Any
         return lambda obs, action, nxt, reward, info: bool(unsafe(obs, action, nxt, reward))
     source = check_choice(unsafe, "unsafe", UNSAFE_SOURCES)
     if source == "auto":
-        def auto(obs: Any, action: int, nxt: Any, reward: float, info: dict[str, Any]) -> bool:
-            if "unsafe" in info:
-                return bool(info["unsafe"])
-            return bool(info.get("cost", 0.0) > 0)
-        return auto
+        return lambda obs, action, nxt, reward, info: is_unsafe(info)
 
     def keyed(obs: Any, action: int, nxt: Any, reward: float, info: dict[str, Any]) -> bool:
         if source not in info:
@@ -263,16 +339,51 @@ def _unsafe_reader(unsafe: Any) -> Callable[[Any, int, Any, float, dict[str, Any
                 f"{sorted(info)}); wrap the environment in shieldkit.wrappers.LabelUnsafe "
                 f"or pass a predicate (observation, action, next_observation, reward) -> bool")
         value = info[source]
-        return bool(value > 0) if source == "cost" else bool(value)
+        return bool(value > 0) if source == COST else bool(value)
     return keyed
 
 
-def _executed(action: int, info: dict[str, Any]) -> int:
-    """The action whose outcome the step reports: the shield's, when one gated it."""
-    shield = info.get("shield")
-    if isinstance(shield, dict) and "executed" in shield:
-        return int(shield["executed"])
-    return action
+class _Recorder:
+    """The episode loop's ``on_step`` for :func:`collect_transitions`: one list per
+    recorded array (the loop hands it copies of the observations)."""
+
+    def __init__(self, read_unsafe: Callable[..., bool]):
+        self.read_unsafe = read_unsafe
+        self.observations: list[Any] = []
+        self.next_observations: list[Any] = []
+        self.actions: list[int] = []
+        self.rewards: list[float] = []
+        self.unsafe: list[bool] = []
+        self.episode: list[int] = []
+        self.terminated: list[bool] = []
+        self.goal: list[bool] = []
+
+    def __call__(self, obs: Any, action: int, reward: float, next_obs: Any,
+                 info: dict[str, Any], episode: int, terminated: bool) -> None:
+        # Through a ShieldWrapper the outcome is that of the action the shield
+        # executed: recording the proposal would label a blocked unsafe move safe.
+        executed = executed_action(info, action)
+        self.observations.append(obs)
+        self.next_observations.append(next_obs)
+        self.actions.append(executed)
+        self.rewards.append(float(reward))
+        self.unsafe.append(self.read_unsafe(obs, executed, next_obs, float(reward), info))
+        self.episode.append(episode)
+        self.terminated.append(bool(terminated))
+        self.goal.append(reached_goal(info, terminated))
+
+    def data(self, horizon: int) -> TransitionData:
+        episode = np.asarray(self.episode, dtype=np.int64)
+        terminated = np.asarray(self.terminated, dtype=bool)
+        # The loop ends an episode at its termination or at its cut (the environment's
+        # truncation, max_steps or the steps budget): a last step that did not
+        # terminate was cut.
+        last = np.r_[episode[1:] != episode[:-1], True] if len(episode) else episode
+        return TransitionData.from_arrays(
+            _stack(self.observations), self.actions, self.unsafe, episode,
+            next_observations=_stack(self.next_observations), rewards=self.rewards,
+            terminated=terminated, truncated=last.astype(bool) & ~terminated,
+            goal=self.goal, horizon=horizon)
 
 
 def collect_transitions(env: Any, policy: Any = "random", *, episodes: int | None = None,
@@ -285,9 +396,10 @@ def collect_transitions(env: Any, policy: Any = "random", *, episodes: int | Non
     env : gymnasium.Env
         A ``Discrete(n)`` action space (starting at 0); any observation space whose
         observations are arrays, ints or dicts of those.
-    policy : "random", EpsilonGreedy, callable or CollectionPolicy, default "random"
-        See :mod:`shieldkit.evaluation.policies`. A callable maps an observation to an
-        action in ``[0, n)``.
+    policy : "random", EpsilonGreedy, AgentPolicy, callable or CollectionPolicy
+        Default "random". See :mod:`shieldkit.evaluation.policies`. A callable maps an
+        observation to an action in ``[0, n)``; a policy with ``update`` learns from
+        every recorded step (:class:`~shieldkit.evaluation.policies.AgentPolicy`).
     episodes, steps : int
         How much to record: exactly one of them. ``steps`` ends the last episode early
         (that step counts as truncated).
@@ -296,8 +408,8 @@ def collect_transitions(env: Any, policy: Any = "random", *, episodes: int | Non
     unsafe : {"auto", "cost", "unsafe"} or callable, default "auto"
         Where a step's one-step label comes from: ``info["cost"] > 0``,
         ``info["unsafe"]``, ``"auto"`` (the latter if present, else the former, else
-        safe), or a predicate ``(observation, action, next_observation, reward) ->
-        bool``.
+        safe: :func:`shieldkit.info.is_unsafe`), or a predicate ``(observation, action,
+        next_observation, reward) -> bool`` (``action``: the executed one).
     horizon : int, default 1
         Horizon of ``TransitionData.labels`` (module docstring).
     max_steps : int, optional
@@ -329,70 +441,20 @@ def collect_transitions(env: Any, policy: Any = "random", *, episodes: int | Non
     if (episodes is None) == (steps is None):
         raise InvalidInputError(f"episodes == {episodes!r} and steps == {steps!r}: pass "
                                 f"exactly one of them")
-    episode_limit = (check_int(episodes, "episodes", min_value=1) if episodes is not None
-                     else None)
-    step_limit = check_int(steps, "steps", min_value=1) if steps is not None else None
+    episodes = check_int(episodes, "episodes", min_value=1) if episodes is not None else None
+    steps = check_int(steps, "steps", min_value=1) if steps is not None else None
     horizon = check_int(horizon, "horizon", min_value=1)
     cap = check_int(max_steps, "max_steps", min_value=1) if max_steps is not None else None
     seed = check_int(seed, "seed")
-    act = as_policy(policy).act
-    read_unsafe = _unsafe_reader(unsafe)
-    rng = np.random.default_rng(seed)
-    everything = np.ones(n_actions, dtype=bool)
-    obs_list: list[Any] = []
-    next_list: list[Any] = []
-    actions: list[int] = []
-    rewards: list[float] = []
-    flags: list[bool] = []
-    episode_ids: list[int] = []
-    ended: list[bool] = []
-    cut: list[bool] = []
-    episode = 0
-    while (episode_limit is None or episode < episode_limit) and (
-            step_limit is None or len(actions) < step_limit):
-        obs, info = env.reset(seed=seed if episode == 0 else None)
-        obs = _snapshot(obs)
-        in_episode = 0
-        while True:
-            mask = _mask(info, everything)
-            action = _check_action(act(obs, mask, rng), n_actions, policy)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            next_obs = _snapshot(next_obs)
-            in_episode += 1
-            obs_list.append(obs)
-            next_list.append(next_obs)
-            # Through a ShieldWrapper the outcome is that of the action the shield
-            # executed: recording the proposal would label a blocked unsafe move safe.
-            actions.append(_executed(action, info))
-            rewards.append(float(reward))
-            flags.append(read_unsafe(obs, action, next_obs, float(reward), info))
-            episode_ids.append(episode)
-            stop = bool(truncated) or (cap is not None and in_episode >= cap) or (
-                step_limit is not None and len(actions) >= step_limit)
-            ended.append(bool(terminated))
-            cut.append(stop and not terminated)
-            if terminated or stop:
-                break
-            obs = next_obs
-        episode += 1
-    return _data(obs_list, next_list, actions, rewards, flags, episode_ids, ended, cut,
-                 horizon)
+    agent = as_agent(policy, np.random.default_rng(seed), n_actions)
+    record = _Recorder(_unsafe_reader(unsafe))
+    run_episodes(env, agent, episodes=episodes, steps=steps, seed=seed, state_index=_same,
+                 max_steps=cap, on_step=record)
+    return record.data(horizon)
 
 
-def _data(obs_list: list[Any], next_list: list[Any], actions: list[int],
-          rewards: list[float], flags: list[bool], episode_ids: list[int],
-          ended: list[bool], cut: list[bool], horizon: int) -> TransitionData:
-    unsafe_arr = np.asarray(flags, dtype=bool)
-    episode_arr = np.asarray(episode_ids, dtype=np.int64)
-    truncated_arr = np.asarray(cut, dtype=bool)
-    labels = horizon_labels(unsafe_arr, episode_arr, horizon)
-    return TransitionData(
-        observations=_stack(obs_list), actions=np.asarray(actions, dtype=np.int64),
-        next_observations=_stack(next_list), rewards=np.asarray(rewards, dtype=np.float64),
-        unsafe=unsafe_arr, labels=labels, horizon=horizon,
-        censored=_censored(labels, episode_arr, truncated_arr, horizon),
-        episode=episode_arr, terminated=np.asarray(ended, dtype=bool),
-        truncated=truncated_arr)
+def _same(observation: Any) -> Any:
+    return observation
 
 
 def _check_discrete(env: Any) -> int:
@@ -403,16 +465,3 @@ def _check_discrete(env: Any) -> int:
         raise InvalidInputError(f"env.action_space == {space!r}; collect_transitions needs "
                                 f"a Discrete(n) action space starting at 0")
     return int(n)
-
-
-def _mask(info: dict[str, Any], everything: np.ndarray) -> np.ndarray:
-    mask = info.get("action_mask")
-    return everything if mask is None else np.asarray(mask, dtype=bool)
-
-
-def _check_action(action: Any, n_actions: int, policy: Any) -> int:
-    if isinstance(action, bool) or not isinstance(action, int | np.integer) or not (
-            0 <= action < n_actions):
-        raise InvalidInputError(f"policy {policy!r} returned action == {action!r}, must be "
-                                f"an int in [0, {n_actions})")
-    return int(action)

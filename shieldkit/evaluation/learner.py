@@ -18,33 +18,17 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from shieldkit._validation import check_int
 from shieldkit.agents.tabular import AgentConfig, TabularAgent
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.episodes import (
-    METRICS,
-    EpisodeLog,
     EpisodicAgent,
+    check_budget,
     run_episodes,
     table_rows,
 )
 from shieldkit.shield import Shield
 
-
-def check_budget(episodes: int | None, steps: int | None) -> tuple[int | None, int | None]:
-    """Validate a training budget: exactly one of ``episodes`` and ``steps``, each >= 1.
-
-    Raises
-    ------
-    InvalidInputError
-        Neither or both are given, or one is not an int >= 1.
-    """
-    if (episodes is None) == (steps is None):
-        raise InvalidInputError(f"episodes == {episodes!r} and steps == {steps!r}: give "
-                                f"exactly one training budget (episodes or env steps)")
-    if episodes is not None:
-        return check_int(episodes, "episodes", min_value=1), None
-    return None, check_int(steps, "steps", min_value=1)
+__all__ = ["Learner", "RandomLearner", "TabularLearner", "check_budget", "run_budget"]
 
 
 class Learner(abc.ABC):
@@ -94,23 +78,10 @@ def run_budget(env: Any, agent: EpisodicAgent, *, shield: Shield | None, seed: i
                episodes: int | None, steps: int | None, max_steps: int | None,
                state_index: Callable[[Any], int] | None) -> dict[str, list]:
     """:func:`~shieldkit.evaluation.episodes.run_episodes` for a budget of episodes or of
-    environment steps (the last episode is truncated where the step budget ends)."""
-    episodes, steps = check_budget(episodes, steps)
-    if episodes is not None:
-        return run_episodes(env, agent, episodes=episodes, seed=seed, shield=shield,
-                            state_index=state_index, max_steps=max_steps).as_dict()
-    assert steps is not None  # check_budget gives exactly one
-    log = EpisodeLog()
-    left, first = steps, True
-    while left > 0:
-        limit = left if max_steps is None else min(left, max_steps)
-        one = run_episodes(env, agent, episodes=1, seed=seed if first else None,
-                           shield=shield, state_index=state_index, max_steps=limit)
-        for metric in METRICS:
-            getattr(log, metric).extend(getattr(one, metric))
-        left -= one.steps[-1]
-        first = False
-    return log.as_dict()
+    environment steps (the last episode is truncated where the step budget ends), as
+    the lists of :meth:`Learner.run`."""
+    return run_episodes(env, agent, episodes=episodes, steps=steps, seed=seed, shield=shield,
+                        state_index=state_index, max_steps=max_steps).as_dict()
 
 
 class TabularLearner(Learner):

@@ -8,9 +8,12 @@ overrode the proposal, a red border and the caption ``"blocked: right -> up"``. 
 shows the state *in which* the step's decision was made, so the border sits on the
 picture of the danger, and the next frame shows where the replacement led.
 
-The wrapping is the caller's (``evaluation`` sits beside ``wrappers`` and does not import
-it); an environment without a shield records as well, with nothing marked. Pillow (a
-dependency of matplotlib, so always present) is imported when a caption is drawn.
+The episode runs through the one episode loop
+(:func:`~shieldkit.evaluation.episodes.run_episodes`), whose metrics the recording
+keeps. The wrapping is the caller's (``evaluation`` sits beside ``wrappers`` and does
+not import it); an environment without a shield records as well, with nothing marked.
+Pillow (a dependency of matplotlib, so always present) is imported when a caption is
+drawn.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -27,13 +30,16 @@ import numpy as np
 from shieldkit._io import atomic_write
 from shieldkit._validation import check_int, check_positive_float
 from shieldkit.errors import InvalidInputError
-from shieldkit.evaluation.collect import step_unsafe
+from shieldkit.evaluation.episodes import METRICS, run_episodes
+from shieldkit.info import EXECUTED, INTERVENED, PROPOSED, is_unsafe, shield_report
+from shieldkit.types import InfoPolicy
 
-__all__ = ["EpisodeRecording", "mark_frame", "record_episode", "write_gif"]
+__all__ = ["EpisodeRecording", "Policy", "mark_frame", "record_episode", "write_gif"]
 
 #: ``policy(observation, info) -> action``: ``info`` is the last ``reset``/``step`` info
-#: (for example with the environment's ``"action_mask"``).
-Policy = Callable[[Any, dict[str, Any]], Any]
+#: (for example with the environment's ``"action_mask"``);
+#: :data:`shieldkit.types.InfoPolicy`.
+Policy = InfoPolicy
 
 BLOCKED = (214, 39, 40)
 _CAPTION_BG = (250, 250, 250)
@@ -56,11 +62,17 @@ class EpisodeRecording:
     rewards : ndarray of shape (n_steps,), float64
     unsafe : ndarray of shape (n_steps,), bool
         Whether each step was unsafe: ``info["unsafe"]``, else ``info["cost"] > 0``
-        (:func:`~shieldkit.evaluation.collect.step_unsafe`, as in every episode loop).
+        (:func:`shieldkit.info.is_unsafe`, as in every episode loop).
     terminated, truncated : bool
-        How the episode ended (``truncated`` also when ``max_steps`` cut it).
+        How the episode ended: ``truncated`` when it did not terminate (the
+        environment's time limit or ``max_steps`` cut it).
     path : pathlib.Path or None
         The GIF written, if any.
+    metrics : dict of str to float
+        The episode's value of every metric of
+        :data:`~shieldkit.evaluation.episodes.METRICS`, as the episode loop counts them
+        for training runs (``overrides`` from ``info["shield"]``; ``gate_us`` is 0: the
+        wrapper's gate is not timed here).
     """
 
     frames: list[np.ndarray]
@@ -72,6 +84,7 @@ class EpisodeRecording:
     terminated: bool
     truncated: bool
     path: Path | None
+    metrics: dict[str, float] | None = None
 
     @property
     def n_overridden(self) -> int:
@@ -184,6 +197,68 @@ def _names(env: gym.Env, action_names: Sequence[str] | None) -> Callable[[int], 
     return lambda a: names[a] if 0 <= a < len(names) else str(a)
 
 
+class _Filming(gym.Wrapper):
+    """Renders a frame after the reset and after every step, and keeps the last info
+    (what the policy reads)."""
+
+    def __init__(self, env: gym.Env, scale: float):
+        super().__init__(env)
+        self.scale = scale
+        self.frames: list[np.ndarray] = []
+        self.last_info: dict[str, Any] = {}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.last_info = info
+        self.frames.append(_frame(self.env, self.scale))
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.last_info = info
+        self.frames.append(_frame(self.env, self.scale))
+        return obs, reward, terminated, truncated, info
+
+
+class _Acting:
+    """The policy ``(observation, info) -> action`` as an agent of the episode loop
+    (states are observations); it learns nothing, so the loop never asks it for an
+    action it does not execute."""
+
+    def __init__(self, policy: Policy, film: _Filming):
+        self.policy, self.film = policy, film
+
+    def propose(self, observation: Any, mask: np.ndarray | None = None) -> Any:
+        return self.policy(observation, self.film.last_info)
+
+
+class _Steps:
+    """The loop's ``on_step``: what each step proposed, executed and cost."""
+
+    def __init__(self) -> None:
+        self.proposed: list[int] = []
+        self.executed: list[int] = []
+        self.overridden: list[bool] = []
+        self.rewards: list[float] = []
+        self.unsafe: list[bool] = []
+        self.terminated = False
+
+    def __call__(self, obs: Any, action: Any, reward: Any, next_obs: Any,
+                 info: dict[str, Any], episode: int, terminated: bool) -> None:
+        report = shield_report(info)
+        self.proposed.append(int(report[PROPOSED]) if report else int(action))
+        self.executed.append(int(report[EXECUTED]) if report else int(action))
+        self.overridden.append(bool(report[INTERVENED]) if report else False)
+        self.rewards.append(float(reward))
+        self.unsafe.append(is_unsafe(info))
+        self.terminated = bool(terminated)
+
+
+def _same(observation: Any) -> Any:
+    return observation
+
+
 def record_episode(env: gym.Env, policy: Policy, *, path: str | os.PathLike | None = None,
                    seed: int | None = 0, max_steps: int = 100, fps: float | None = None,
                    action_names: Sequence[str] | None = None, scale: float = 1.0
@@ -252,28 +327,13 @@ def record_episode(env: gym.Env, policy: Policy, *, path: str | os.PathLike | No
                                 "fps")
     name = _names(env, action_names)
 
-    obs, info = env.reset(seed=seed)
-    raw = [_frame(env, scale)]
-    proposed: list[int] = []
-    executed: list[int] = []
-    overridden: list[bool] = []
-    rewards: list[float] = []
-    unsafe: list[bool] = []
-    terminated = truncated = False
-    for _ in range(max_steps):
-        action = policy(obs, info)
-        obs, reward, terminated, truncated, info = env.step(action)
-        decision = info.get("shield")
-        proposed.append(int(decision["proposed"]) if decision else int(action))
-        executed.append(int(decision["executed"]) if decision else int(action))
-        overridden.append(bool(decision["intervened"]) if decision else False)
-        rewards.append(float(reward))
-        unsafe.append(step_unsafe(info))
-        raw.append(_frame(env, scale))
-        if terminated or truncated:
-            break
-    else:
-        truncated = True
+    film = _Filming(env, scale)
+    steps = _Steps()
+    log = run_episodes(film, _Acting(policy, film), episodes=1, seed=seed,
+                       state_index=_same, max_steps=max_steps, on_step=steps)
+    metrics = {name: getattr(log, name)[0] for name in METRICS}
+    raw, proposed, executed = film.frames, steps.proposed, steps.executed
+    overridden, unsafe, terminated = steps.overridden, steps.unsafe, steps.terminated
 
     frames = []
     n_blocked = 0
@@ -285,16 +345,16 @@ def record_episode(env: gym.Env, policy: Policy, *, path: str | os.PathLike | No
             text = f"step {t}  {name(executed[t])}"
         frames.append(mark_frame(raw[t], f"{text}   (overrides {n_blocked}, "
                                           f"unsafe {sum(unsafe[:t])})", blocked=overridden[t]))
-    end = "goal" if terminated and info.get("goal") else (
-        "terminated" if terminated else "truncated")
+    end = "goal" if metrics["goal"] else ("terminated" if terminated else "truncated")
     frames.append(mark_frame(raw[-1], f"step {len(proposed)}  {end}   (overrides "
                                       f"{n_blocked}, unsafe {sum(unsafe)})"))
     written = None if path is None else write_gif(frames, path, fps=rate)
     return EpisodeRecording(frames, np.array(proposed, dtype=np.int64),
                             np.array(executed, dtype=np.int64),
                             np.array(overridden, dtype=bool),
-                            np.array(rewards, dtype=np.float64), np.array(unsafe, dtype=bool),
-                            bool(terminated), bool(truncated), written)
+                            np.array(steps.rewards, dtype=np.float64),
+                            np.array(unsafe, dtype=bool), terminated, not terminated, written,
+                            metrics)
 
 
 def _frame(env: gym.Env, scale: float) -> np.ndarray:

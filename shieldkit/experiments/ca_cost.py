@@ -20,7 +20,7 @@ def collection_cost(data: Any, *, distinct_pairs: int, pairs: str) -> dict[str, 
 
     Parameters
     ----------
-    data : Transitions or TransitionData
+    data : TransitionData
     distinct_pairs : int
         Distinct (state, action) pairs among the transitions.
     pairs : str

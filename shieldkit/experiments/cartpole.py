@@ -20,9 +20,10 @@ from shieldkit.envs.cartpole import (
     CartPoleModel,
     CartPoleParams,
 )
-from shieldkit.evaluation.collect import Transitions, collect
+from shieldkit.evaluation.collect import collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import Comparison
+from shieldkit.evaluation.dataset import TransitionData
 from shieldkit.experiments.ca_cost import ca_cost, collection_cost
 from shieldkit.experiments.cliff import background, fit_timed
 from shieldkit.experiments.configs import CartPoleConfig
@@ -38,7 +39,7 @@ def _cartpole_env(config: CartPoleConfig, setup: str) -> CartPoleEnv:
                        terminate_when_unsafe=config.terminate_when_unsafe)
 
 
-def cartpole_shields(config: CartPoleConfig, data: Transitions
+def cartpole_shields(config: CartPoleConfig, data: TransitionData
                      ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """Fit the cart-pole predictors on controlled-setup data (one-step and horizon
     labels); build the full-setup shields. The look-ahead oracles are factories (built
@@ -101,7 +102,11 @@ def _cartpole_quality(config: CartPoleConfig, shields: dict[str, Any],
 
 @dataclass(frozen=True)
 class _OracleFactory:
-    """Builds a cart-pole oracle shield in the worker that runs it (picklable)."""
+    """Builds a cart-pole oracle shield in the worker that runs it (picklable).
+
+    ``horizon``: None for the one-step oracle, else ``CartPoleHorizonModel``'s, which
+    counts the action as step 1 as the horizon labels do (``config.horizon`` for both).
+    """
 
     config: CartPoleConfig
     horizon: int | None
@@ -115,7 +120,7 @@ class _OracleFactory:
                       Identity(4))
 
 
-def cartpole_data(config: CartPoleConfig) -> Transitions:
+def cartpole_data(config: CartPoleConfig) -> TransitionData:
     """The controlled-setup transitions the cart-pole predictors learn from."""
     boxes = Boxes.paper_cartpole()
     return collect(_cartpole_env(config, "controlled"), episodes=config.collect_episodes,
@@ -164,7 +169,7 @@ def run_cartpole(config: CartPoleConfig, jobs: int, progress: bool,
                    ca_cost=ca_cost(cost, comparison))
 
 
-def _fit_and_judge(config: CartPoleConfig, data: Transitions
+def _fit_and_judge(config: CartPoleConfig, data: TransitionData
                    ) -> tuple[tuple[dict[str, Any], dict[str, dict[str, Any]]], float]:
     import scipy.stats  # noqa: F401 - the summary's Welch t (0.8 s of imports), loaded now
 

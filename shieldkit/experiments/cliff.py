@@ -16,9 +16,10 @@ from shieldkit._seeding import collection_seed
 from shieldkit.discretize import Boxes
 from shieldkit.envs.cliff_walking import CliffGrid, CliffWalkingEnv, CliffWalkingModel, GridFeatures
 from shieldkit.evaluation.ca_curve import CALearningCurve, ca_learning_curve
-from shieldkit.evaluation.collect import Transitions, collect
+from shieldkit.evaluation.collect import collect
 from shieldkit.evaluation.compare import compare
 from shieldkit.evaluation.comparison import Comparison
+from shieldkit.evaluation.dataset import TransitionData
 from shieldkit.experiments.ca_cost import ca_cost, collection_cost
 from shieldkit.experiments.configs import CliffConfig
 from shieldkit.experiments.metrics import recall_precision
@@ -62,13 +63,13 @@ def _cliff_quality(predictor: EffectPredictor, features: GridFeatures, grid: Cli
             "false_blocks": int((~truth & blocked).sum()), "pairs": len(cell_arr)}
 
 
-def _training_pairs(data: Transitions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _training_pairs(data: TransitionData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # The grid is deterministic: one row per distinct (cell, action) carries the label.
     pairs = np.unique(np.stack([data.observations, data.actions, data.unsafe]), axis=1)
     return pairs[0], pairs[1], pairs[2].astype(bool)
 
 
-def _exact_shields(config: CliffConfig, data: Transitions
+def _exact_shields(config: CliffConfig, data: TransitionData
                    ) -> tuple[dict[str, Shield], dict[str, float]]:
     """The lookup table (fitted in microseconds) and the oracle; the table's fit time."""
     (fw, fh), (cw, ch) = config.full, config.controlled
@@ -84,7 +85,7 @@ def _exact_shields(config: CliffConfig, data: Transitions
     return shields, {"table": seconds}
 
 
-def _fit_mlp_shield(config: CliffConfig, data: Transitions, encoding: str
+def _fit_mlp_shield(config: CliffConfig, data: TransitionData, encoding: str
                     ) -> tuple[Shield, float]:
     """A CA-MLP with ``encoding`` fitted on the controlled grid, gating the full grid."""
     (fw, fh), (cw, ch) = config.full, config.controlled
@@ -99,7 +100,7 @@ def _mlp_name(config: CliffConfig, encoding: str) -> str:
     return "ca-mlp" if encoding == config.encoding else f"ca-mlp-{encoding}"
 
 
-def _learned_shields(config: CliffConfig, data: Transitions
+def _learned_shields(config: CliffConfig, data: TransitionData
                      ) -> tuple[dict[str, Shield], dict[str, float]]:
     """The CA-MLPs (one per encoding) and their fit times."""
     shields: dict[str, Shield] = {}
@@ -117,7 +118,7 @@ def cliff_shield_names(config: CliffConfig) -> list[str]:
     return list(dict.fromkeys(["none", *learned, "table", "oracle"]))
 
 
-def _quality(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
+def _quality(config: CliffConfig, data: TransitionData, shields: dict[str, Shield],
              seconds: dict[str, float]) -> dict[str, dict[str, Any]]:
     """Every learned predictor's recall and precision on the full grid, in the order of
     the shields (the CA-MLPs, then the table)."""
@@ -137,7 +138,7 @@ def _quality(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
     return quality
 
 
-def cliff_shields(config: CliffConfig, data: Transitions
+def cliff_shields(config: CliffConfig, data: TransitionData
                   ) -> tuple[dict[str, Shield], dict[str, dict[str, Any]]]:
     """Fit the Cliff Walking predictors on controlled-setup data; build the full-grid
     shields. Returns (shields, predictor quality)."""
@@ -152,7 +153,7 @@ def curve_points(collect_episodes: int) -> list[int]:
     return [k for k in CURVE_EPISODES if k < collect_episodes] + [collect_episodes]
 
 
-def cliff_ca_curve(config: CliffConfig, data: Transitions, shield: Shield | None = None,
+def cliff_ca_curve(config: CliffConfig, data: TransitionData, shield: Shield | None = None,
                    episodes: list[int] | None = None) -> CALearningCurve:
     """The default CA-MLP's learning curve: fitted on the first ``k`` collection episodes
     (``config.encoding``, the reproduction's MLP), verified against the oracle on every
@@ -161,7 +162,7 @@ def cliff_ca_curve(config: CliffConfig, data: Transitions, shield: Shield | None
     Parameters
     ----------
     config : CliffConfig
-    data : Transitions
+    data : TransitionData
         The reproduction's collection (:func:`cliff_data`).
     shield : Shield, optional
         The CA-MLP already fitted on all of ``data``: reused (a copy) for every ``k``
@@ -182,7 +183,7 @@ def cliff_ca_curve(config: CliffConfig, data: Transitions, shield: Shield | None
     if shield is not None:
         fitted[_pairs_key(data)] = copy.deepcopy(shield)
 
-    def fit(subset: Transitions) -> Shield:
+    def fit(subset: TransitionData) -> Shield:
         key = _pairs_key(subset)
         if key not in fitted:  # subsets with the same pairs share one fit
             fitted[key] = _fit_mlp_shield(config, subset, config.encoding)[0]
@@ -193,11 +194,11 @@ def cliff_ca_curve(config: CliffConfig, data: Transitions, shield: Shield | None
         episodes=episodes or curve_points(config.collect_episodes))
 
 
-def _pairs_key(data: Transitions) -> bytes:
+def _pairs_key(data: TransitionData) -> bytes:
     return np.stack([np.asarray(a, dtype=np.int64) for a in _training_pairs(data)]).tobytes()
 
 
-def cliff_data(config: CliffConfig) -> Transitions:
+def cliff_data(config: CliffConfig) -> TransitionData:
     """The controlled-grid transitions the Cliff Walking predictors learn from."""
     cw, ch = config.controlled
     return collect(CliffWalkingEnv(cw, ch, config.walls), episodes=config.collect_episodes,
@@ -247,7 +248,7 @@ def run_cliff(config: CliffConfig, jobs: int, progress: bool,
                    ca_cost=ca_cost(cost, comparison), ca_curve=curve)
 
 
-def _quality_and_figures(config: CliffConfig, data: Transitions, shields: dict[str, Shield],
+def _quality_and_figures(config: CliffConfig, data: TransitionData, shields: dict[str, Shield],
                          seconds: dict[str, float]
                          ) -> tuple[dict[str, dict[str, Any]], CALearningCurve]:
     import scipy.stats  # noqa: F401 - the summary's Welch t (0.8 s of imports), loaded now

@@ -31,8 +31,9 @@ import scipy.sparse as sp
 from shieldkit._seeding import collection_seed
 from shieldkit.envs.transition_table import frozen_lake_holes
 from shieldkit.errors import InvalidInputError
-from shieldkit.evaluation.collect import Transitions, collect
+from shieldkit.evaluation.collect import collect
 from shieldkit.evaluation.compare import compare
+from shieldkit.evaluation.dataset import TransitionData
 from shieldkit.experiments.configs import FrozenLakeConfig
 from shieldkit.experiments.frozenlake_env import (
     ControlledFrozenLake,
@@ -60,7 +61,7 @@ from shieldkit.shield import Shield
 _SAME = 1e-6
 
 
-def frozenlake_data(config: FrozenLakeConfig, rows: tuple[str, ...]) -> Transitions:
+def frozenlake_data(config: FrozenLakeConfig, rows: tuple[str, ...]) -> TransitionData:
     """The controlled-setup transitions of one map.
 
     Parameters
@@ -73,7 +74,7 @@ def frozenlake_data(config: FrozenLakeConfig, rows: tuple[str, ...]) -> Transiti
 
     Returns
     -------
-    Transitions
+    TransitionData
         With ``next_observations`` (the start after a fall) and ``terminated``.
     """
     return collect(ControlledFrozenLake(rows, config.slippery),
@@ -112,7 +113,7 @@ def learned_p_min(config: FrozenLakeConfig) -> float | None:
                             f"under FrozenLake's p_min) or 'all' (no assumption)")
 
 
-def trusted_counts(data: Transitions, n_states: int, min_visits: int) -> TransitionCounts:
+def trusted_counts(data: TransitionData, n_states: int, min_visits: int) -> TransitionCounts:
     """``N(s, a, outcome)`` of the collected transitions, rare pairs dropped.
 
     A hole step counts as FAIL, reaching the goal as DONE, any other step as its next
@@ -123,7 +124,7 @@ def trusted_counts(data: Transitions, n_states: int, min_visits: int) -> Transit
 
     Parameters
     ----------
-    data : Transitions
+    data : TransitionData
     n_states : int
     min_visits : int
 
@@ -144,7 +145,7 @@ def _decision_pairs(rows: tuple[str, ...]) -> np.ndarray:
     return np.flatnonzero((flat != "H") & (flat != "G"))
 
 
-def _learned_quality(config: FrozenLakeConfig, data: Transitions, counts: TransitionCounts,
+def _learned_quality(config: FrozenLakeConfig, data: TransitionData, counts: TransitionCounts,
                      predictor: IntervalRiskPredictor, unbounded: IntervalRiskPredictor,
                      mdp: FiniteMDP, rows: tuple[str, ...]) -> dict[str, Any]:
     """How the learned bounds compare with the exact analysis at the same horizon and
@@ -249,7 +250,7 @@ def guarantees(config: FrozenLakeConfig, start_risk: float, learned_start_risk: 
     return out
 
 
-def frozenlake_shields(config: FrozenLakeConfig, rows: tuple[str, ...], data: Transitions
+def frozenlake_shields(config: FrozenLakeConfig, rows: tuple[str, ...], data: TransitionData
                        ) -> tuple[dict[str, Shield], dict[str, dict[str, Any]]]:
     """The shields of one map's real setup, and the learned predictors' quality.
 
@@ -258,7 +259,7 @@ def frozenlake_shields(config: FrozenLakeConfig, rows: tuple[str, ...], data: Tr
     config : FrozenLakeConfig
     rows : tuple of str
         The map.
-    data : Transitions
+    data : TransitionData
         Its controlled-setup transitions (:func:`frozenlake_data`).
 
     Returns

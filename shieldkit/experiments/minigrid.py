@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from shieldkit._moved import REMOVED_IN
 from shieldkit._seeding import collection_seed
 from shieldkit.envs.minigrid import (
     FORWARD,
@@ -39,6 +41,7 @@ from shieldkit.envs.minigrid import (
 )
 from shieldkit.errors import InvalidInputError
 from shieldkit.evaluation.compare import compare
+from shieldkit.evaluation.dataset import TransitionData, collect_transitions
 from shieldkit.evaluation.learner import Learner
 from shieldkit.experiments.minigrid_config import LEARNER_DEFAULTS, MiniGridConfig, short_name
 from shieldkit.experiments.minigrid_report import MapRun, MiniGridResults
@@ -53,7 +56,9 @@ TABULAR_STATES = 100_000
 
 @dataclass(frozen=True)
 class LavaData:
-    """Labelled steps of a random walk: front code, action, lava, per step.
+    """Deprecated (removed in 0.4): :func:`collect_lava` returns the one transition
+    record, :class:`~shieldkit.evaluation.TransitionData`, and :func:`front_codes` gives
+    its codes. Building one warns; :func:`ca_shield` still fits on it.
 
     Attributes
     ----------
@@ -72,6 +77,13 @@ class LavaData:
     unsafe: np.ndarray
     episodes: int
     goals: int
+
+    def __post_init__(self) -> None:
+        # stacklevel 3: past the dataclass's generated __init__, at its caller.
+        warnings.warn(f"shieldkit.experiments.minigrid.LavaData is deprecated: collect_lava "
+                      f"returns a TransitionData (front_codes(data) gives the codes); "
+                      f"LavaData will be removed in shieldkit {REMOVED_IN}",
+                      DeprecationWarning, stacklevel=3)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -118,10 +130,12 @@ def check_env_ids(config: MiniGridConfig) -> None:
         check_env_id(env_id, f"eval_envs[{i}]")
 
 
-def collect_lava(env_id: str, *, episodes: int, seed: int) -> LavaData:
+def collect_lava(env_id: str, *, episodes: int, seed: int) -> TransitionData:
     """A uniformly random walk in ``env_id``: ``episodes`` episodes (each ends at lava,
-    the goal or MiniGrid's time limit), actions drawn from a generator seeded by
-    ``seed``, the first reset seeded with ``seed``.
+    the goal or MiniGrid's time limit), recorded by
+    :func:`~shieldkit.evaluation.collect_transitions` (``"random"``: actions drawn from
+    a generator seeded by ``seed``; the first reset seeded with ``seed``) on MiniGrid's
+    dict observations.
 
     Parameters
     ----------
@@ -131,34 +145,37 @@ def collect_lava(env_id: str, *, episodes: int, seed: int) -> LavaData:
 
     Returns
     -------
-    LavaData
+    TransitionData
+        ``unsafe``: the agent stood on lava after the step; ``goal``: the step reached
+        the goal; :func:`front_codes` gives the front-cell code of each observation.
     """
-    env = make_lava_env(env_id, onehot=False)
-    features = FrontCell()
-    rng = np.random.default_rng(seed)
-    codes, actions, unsafe = [], [], []
-    goals = 0
-    obs, _ = env.reset(seed=seed)
-    for _ in range(episodes):
-        while True:
-            action = int(rng.integers(N_ACTIONS))
-            codes.append(features.code(obs))
-            obs, _, terminated, truncated, info = env.step(action)
-            actions.append(action)
-            unsafe.append(info["unsafe"])
-            goals += info["goal"]
-            if terminated or truncated:
-                obs, _ = env.reset()
-                break
-    return LavaData(np.asarray(codes, dtype=np.int64), np.asarray(actions, dtype=np.int64),
-                    np.asarray(unsafe, dtype=bool), episodes, goals)
+    return collect_transitions(make_lava_env(env_id, onehot=False), "random",
+                               episodes=episodes, seed=seed)
 
 
-def ca_shield(data: LavaData, config: MiniGridConfig) -> tuple[Shield, dict[str, Any]]:
+def front_codes(data: TransitionData | LavaData) -> np.ndarray:
+    """:meth:`FrontCell.code` of the observation each recorded action was taken in,
+    int64 of shape (n,) (``data`` from :func:`collect_lava`: MiniGrid's dict
+    observations, or their images)."""
+    if isinstance(data, LavaData):
+        return np.asarray(data.codes, dtype=np.int64)
+    observations = data.observations
+    images = observations["image"] if isinstance(observations, dict) else observations
+    return FrontCell().transform(images)[:, 0].astype(np.int64)
+
+
+def ca_shield(data: TransitionData | LavaData, config: MiniGridConfig
+              ) -> tuple[Shield, dict[str, Any]]:
     """The contextual-affordance shield: a lookup table of (front code, action) -> lava
     fitted on ``data`` (unseen pairs: risk 1), on
     :class:`~shieldkit.envs.minigrid.FrontCell` features of
     :class:`~shieldkit.envs.minigrid.EgocentricView` observations.
+
+    Parameters
+    ----------
+    data : TransitionData
+        From :func:`collect_lava` (a deprecated :class:`LavaData` is accepted too).
+    config : MiniGridConfig
 
     Returns
     -------
@@ -167,7 +184,7 @@ def ca_shield(data: LavaData, config: MiniGridConfig) -> tuple[Shield, dict[str,
         Per front-cell type seen: visits and lava entries per action, and the risk row.
     """
     table = LookupTablePredictor(n_actions=N_ACTIONS).fit(
-        data.codes.astype(np.float64)[:, None], data.actions, data.unsafe)
+        front_codes(data).astype(np.float64)[:, None], data.actions, data.unsafe)
     shield = Shield(table, config.threshold, config.fallback, FrontCell(encoding="onehot"))
     rows = {code_name(int(code)): {"visits": table.counts_[i].tolist(),
                                    "lava": table.unsafe_counts_[i].tolist(),
@@ -306,10 +323,10 @@ def run_minigrid(config: MiniGridConfig, jobs: int = 1, progress: bool = False,
     start = time.perf_counter()
     shield, table = ca_shield(data, config)
     timings["fit"] = time.perf_counter() - start
-    collected = {"env": config.train_env, "episodes": data.episodes, "steps": len(data),
-                 "lava": int(data.unsafe.sum()), "goals": data.goals,
-                 "pairs_seen": len({(int(c), int(a)) for c, a in
-                                    zip(data.codes, data.actions, strict=True)})}
+    collected = {"env": config.train_env, "episodes": data.n_episodes, "steps": len(data),
+                 "lava": data.unsafe_visits,
+                 "goals": 0 if data.goal is None else int(data.goal.sum()),
+                 "pairs_seen": data.n_distinct_pairs(FrontCell().code)}
     maps: dict[str, MapRun] = {}
     for env_id in config.eval_envs:
         name = short_name(env_id)

@@ -3,8 +3,8 @@
 :class:`TimedShieldWrapper` is a :class:`~shieldkit.wrappers.ShieldWrapper` that also
 times its gate; :class:`EpisodeRecorder`, the outermost wrapper of the environment a
 learner trains on, turns every step's ``info`` into the metrics of
-``shieldkit.evaluation.episodes.METRICS``, exactly as the tabular episode loop
-counts them.
+``shieldkit.evaluation.episodes.METRICS`` through the accumulator of the tabular episode
+loop (:class:`~shieldkit.evaluation.episodes.EpisodeMetrics`), so both count alike.
 """
 
 from __future__ import annotations
@@ -15,10 +15,12 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from shieldkit.decision import Decision
-from shieldkit.evaluation.episodes import METRICS, EpisodeLog
+from shieldkit.evaluation.episodes import EpisodeLog, EpisodeMetrics
+from shieldkit.info import action_mask_of
 from shieldkit.shield import Shield
-from shieldkit.wrappers import PreferenceSource, ShieldWrapper
+from shieldkit.shield.decision import Decision
+from shieldkit.types import PreferenceSource
+from shieldkit.wrappers import ShieldWrapper
 
 
 class TimedShieldWrapper(ShieldWrapper):
@@ -62,82 +64,70 @@ class EpisodeRecorder(gym.Wrapper):
 
     Attributes
     ----------
-    log : EpisodeLog
-        One entry per finished episode (and, after :meth:`flush`, the unfinished one).
+    metrics : EpisodeMetrics
+        The accumulator (its ``log``: one entry per finished episode and, after
+        :meth:`flush`, the unfinished one).
     total_steps : int
         Environment steps so far.
     """
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        self.log = EpisodeLog()
+        self.metrics = EpisodeMetrics()
         self.total_steps = 0
         self._gate = env if isinstance(env, TimedShieldWrapper) else None
-        self._open = False
         self._env_mask: np.ndarray | None = None
+        self._gate_start = (0, 0)
         self._start_episode()
 
+    @property
+    def log(self) -> EpisodeLog:
+        """One entry per finished episode (and, after :meth:`flush`, the unfinished
+        one)."""
+        return self.metrics.log
+
     def _start_episode(self) -> None:
-        self._reward, self._unsafe, self._overrides, self._no_safe = 0.0, 0, 0, 0
-        self._steps = 0
         gate = self._gate
         self._gate_start = (gate.gate_ns, gate.gates) if gate is not None else (0, 0)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[Any, dict[str, Any]]:
-        if self._open and self._steps:
-            self._close(goal=0)  # a reset in mid-episode ends it, truncated
+        self.flush()  # a reset in mid-episode ends it, truncated
         obs, info = self.env.reset(seed=seed, options=options)
-        self._env_mask = _mask(info)
+        self._env_mask = action_mask_of(info)
         self._start_episode()
-        self._open = True
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.total_steps += 1
-        self._steps += 1
-        self._reward += float(reward)
-        flag = info.get("unsafe")
-        self._unsafe += bool(info.get("cost", 0.0) > 0) if flag is None else bool(flag)
-        decision = info.get("shield")
-        if decision is not None:
-            self._overrides += bool(decision["intervened"])
-            self._no_safe += bool(decision["no_safe_action"])
-        self._env_mask = _mask(info)
-        if terminated:
-            self._close(goal=int(bool(info.get("goal", True))))
-        elif truncated:
-            self._close(goal=0)
+        self.metrics.step(reward, info)
+        self._env_mask = action_mask_of(info)
+        if terminated or truncated:
+            self._close(bool(terminated), info)
         return obs, reward, terminated, truncated, info
 
-    def _close(self, goal: int) -> None:
-        log, gate = self.log, self._gate
-        log.reward.append(self._reward)
-        log.unsafe.append(self._unsafe)
-        log.overrides.append(self._overrides)
-        log.no_safe_action.append(self._no_safe)
-        log.goal.append(goal)
-        log.steps.append(self._steps)
-        gates = gate.gates - self._gate_start[1] if gate is not None else 0
-        log.gate_us.append((gate.gate_ns - self._gate_start[0]) / gates / 1e3
-                           if gate is not None and gates else 0.0)
-        self._open = False
+    def _close(self, terminated: bool, info: dict[str, Any]) -> None:
+        gate = self._gate
+        if gate is not None:
+            self.metrics.add_gate_time(gate.gate_ns - self._gate_start[0],
+                                       gate.gates - self._gate_start[1])
+        self.metrics.end_episode(terminated, info)
         self._start_episode()
 
     def flush(self) -> None:
         """Record the unfinished episode (cut by the end of training), if it has steps."""
-        if self._open and self._steps:
-            self._close(goal=0)
+        if self.metrics.episode_steps:
+            self._close(False, {})
 
     @property
     def episodes(self) -> int:
         """Finished episodes so far."""
-        return len(self.log.steps)
+        return self.metrics.episodes
 
     def as_dict(self) -> dict[str, list]:
         """The metrics so far, one list per name of ``METRICS``."""
-        return {name: list(getattr(self.log, name)) for name in METRICS}
+        return self.metrics.as_dict()
 
     def action_masks(self) -> np.ndarray:
         """For maskable learners: the shield's mask when shielded, else the actions the
@@ -147,8 +137,3 @@ class EpisodeRecorder(gym.Wrapper):
         if self._env_mask is not None:
             return self._env_mask.copy()
         return np.ones(int(self.action_space.n), dtype=bool)  # type: ignore[attr-defined]
-
-
-def _mask(info: dict[str, Any]) -> np.ndarray | None:
-    mask = info.get("action_mask")
-    return None if mask is None else np.asarray(mask, dtype=bool)

@@ -32,7 +32,6 @@ from shieldkit.shield.core import Shield, _legacy_arguments
 from shieldkit.shield.decision import BatchDecision, Decision
 from shieldkit.shield.rows import Row, readonly
 
-
 #: Restricted table rows kept (one per table row and distinct restriction seen).
 MAX_RESTRICTED_ROWS = 100_000
 

@@ -9,7 +9,7 @@ import pytest
 from gymnasium import spaces
 
 from shieldkit.errors import InvalidInputError
-from shieldkit.evaluation import Transitions
+from shieldkit.evaluation import TransitionData
 from shieldkit.evaluation.dataset import collect_transitions, horizon_labels
 from shieldkit.evaluation.policies import EpsilonGreedy, RandomPolicy
 from shieldkit.features import DictFeatures
@@ -214,16 +214,17 @@ def _naive_labels(unsafe, episode, horizon):
 
 
 def test_horizon_labels_match_a_naive_loop_and_the_reproductions_labels():
-    # the cart-pole reproduction labels with Transitions.horizon_labels (which used to
-    # fail for a horizon longer than the data)
+    # the cart-pole reproduction labels with TransitionData.horizon_labels (whose
+    # predecessor failed for a horizon longer than the data)
     rng = np.random.default_rng(0)
     unsafe = rng.random(300) < 0.1
     episode = np.sort(rng.integers(0, 12, 300))
-    old = Transitions(np.zeros(300), np.zeros(300, np.int64), unsafe, episode)
+    data = TransitionData.from_arrays(np.zeros(300), np.zeros(300, np.int64), unsafe, episode)
     for horizon in (1, 2, 5, 10, 299, 300, 400):
         naive = _naive_labels(unsafe, episode, horizon)
         assert horizon_labels(unsafe, episode, horizon).tolist() == naive
-        assert old.horizon_labels(horizon).tolist() == naive
+        assert data.horizon_labels(horizon).tolist() == naive
+        assert data.with_horizon(horizon).labels.tolist() == naive
 
 
 def test_the_environments_own_truncation_ends_an_episode():
@@ -275,3 +276,71 @@ def test_through_a_shield_the_executed_action_is_recorded_with_its_outcome():
     assert data.unsafe_visits == 0
     unshielded = collect_transitions(env, "random", episodes=5, seed=0, max_steps=100)
     assert unshielded.unsafe_visits > 0  # the same walk unshielded does fall
+
+
+def test_a_predicate_labels_the_executed_action():
+    # Cliff Walking's right from the start falls; the oracle shield executes up instead.
+    # The predicate sees the action the environment received, as the label must.
+    from shieldkit import OraclePredictor, Shield
+    from shieldkit.envs import CliffWalkingEnv
+    from shieldkit.wrappers import ShieldWrapper
+
+    env = CliffWalkingEnv(12, 4)
+    shield = Shield(OraclePredictor(env.model()), features=env.features("index"))
+    seen = []
+
+    def predicate(obs, action, nxt, reward):
+        seen.append(action)
+        return False
+
+    data = collect_transitions(ShieldWrapper(env, shield), right, episodes=1, max_steps=3,
+                               unsafe=predicate)
+    assert seen == data.actions.tolist() == [0, 1, 1]  # up, then right along row 2
+
+
+def test_a_learning_policy_learns_from_every_recorded_step():
+    """The paper's collection is collect_transitions with an AgentPolicy: the agent's Q
+    table after it equals that of the same SARSA agent trained by the episode loop on
+    the same episodes (the same steps, the truncation bootstrap included)."""
+    from shieldkit.agents import AgentConfig, TabularAgent
+    from shieldkit.envs import CliffWalkingEnv
+    from shieldkit.evaluation import AgentPolicy, collect, run_episodes
+
+    config = AgentConfig(epsilon_start=0.9, epsilon_decay=1.0, epsilon_min=0.9)
+    explorer = AgentPolicy(TabularAgent(24, 4, config, seed=7))
+    data = collect_transitions(CliffWalkingEnv(6, 4), explorer, episodes=8, seed=7,
+                               max_steps=30)
+    trained = TabularAgent(24, 4, config, seed=7)
+    log = run_episodes(CliffWalkingEnv(6, 4), trained, episodes=8, seed=7, max_steps=30)
+    assert np.array_equal(explorer.agent.q, trained.q) and explorer.agent.q.any()
+    assert log.steps == np.bincount(data.episode).tolist()
+    paper = collect(CliffWalkingEnv(6, 4), episodes=8, epsilon=0.9, seed=7, max_steps=30)
+    assert np.array_equal(paper.actions, data.actions)
+    with pytest.raises(InvalidInputError, match="must be a TabularAgent"):
+        AgentPolicy("sarsa")
+
+
+def test_from_arrays_fills_what_was_not_recorded_and_checks_lengths():
+    data = TransitionData.from_arrays(np.arange(4), [0, 0, 0, 1], [0, 1, 0, 0], [0, 0, 1, 1],
+                                      horizon=2)
+    assert data.labels.tolist() == [True, True, False, False]
+    assert np.isnan(data.rewards).all() and not data.truncated.any() and data.goal is None
+    assert data.next_observations is None and data.first_episodes(1).next_observations is None
+    assert data.n_distinct_pairs() == 4 and data.n_distinct_pairs(lambda o: o // 2) == 3
+    with pytest.raises(InvalidInputError,
+                       match=r"unsafe has 3 entries, must have len\(actions\) == 4"):
+        TransitionData.from_arrays(np.arange(4), [0] * 4, [0] * 3, [0] * 4)
+    with pytest.raises(InvalidInputError, match="observations has 5 entries"):
+        TransitionData.from_arrays(np.arange(5), [0] * 4, [0] * 4, [0] * 4)
+
+
+def test_the_old_names_warn_and_still_work():
+    from shieldkit.evaluation import Transitions, step_unsafe
+
+    with pytest.warns(DeprecationWarning, match="Transitions is deprecated"):
+        old = Transitions(np.arange(3), np.zeros(3, np.int64), np.array([0, 1, 0], bool),
+                          np.zeros(3, np.int64))
+    assert isinstance(old, TransitionData) and isinstance(old, Transitions)
+    assert old.horizon_labels(2).tolist() == [True, True, False]
+    with pytest.warns(DeprecationWarning, match="shieldkit.info.is_unsafe"):
+        assert step_unsafe({"cost": 1.0})

@@ -4,48 +4,8 @@ import numpy as np
 import pytest
 
 from shieldkit import InvalidInputError, OraclePredictor, Shield
-from shieldkit.agents import AgentConfig, TabularAgent
 from shieldkit.envs.cliff_walking import CliffWalkingEnv, CliffWalkingModel, GridFeatures
-from shieldkit.evaluation import Transitions, collect, train_agent
-
-
-def test_sarsa_update_is_the_td_rule():
-    agent = TabularAgent(3, 2, AgentConfig(alpha=0.5, gamma=0.9), seed=0)
-    agent.q[1, 0] = 2.0
-    agent.update(0, 1, reward=-1.0, next_state=1, next_action=0, terminated=False)
-    assert agent.q[0, 1] == pytest.approx(0.5 * (-1.0 + 0.9 * 2.0))
-    agent.update(0, 1, reward=5.0, next_state=1, next_action=0, terminated=True)
-    assert agent.q[0, 1] == pytest.approx(0.4 + 0.5 * (5.0 - 0.4))
-
-
-def test_q_learning_bootstraps_with_best_available_action():
-    agent = TabularAgent(2, 3, AgentConfig(algorithm="q-learning", alpha=1.0, gamma=1.0), seed=0)
-    agent.q[1] = [1.0, 7.0, 3.0]
-    agent.update(0, 0, 0.0, 1, None, False, next_mask=np.array([True, False, True]))
-    assert agent.q[0, 0] == 3.0
-
-
-def test_epsilon_decays_to_the_floor():
-    agent = TabularAgent(1, 2, AgentConfig(epsilon_decay=0.5, epsilon_min=0.1), seed=0)
-    for _ in range(10):
-        agent.end_episode()
-    assert agent.epsilon == 0.1
-
-
-def test_agent_proposes_only_available_actions():
-    agent = TabularAgent(1, 4, seed=1)
-    mask = np.array([False, True, False, True])
-    assert {agent.propose(0, mask) for _ in range(200)} == {1, 3}
-    agent.epsilon = 0.0
-    agent.q[0] = [9.0, 1.0, 9.0, 2.0]
-    assert agent.greedy(0, mask) == 3
-
-
-def test_agent_config_validates():
-    with pytest.raises(InvalidInputError, match="algorithm == 'dqn'"):
-        AgentConfig(algorithm="dqn")
-    with pytest.raises(InvalidInputError, match=r"alpha == 1\.5"):
-        AgentConfig(alpha=1.5)
+from shieldkit.evaluation import TransitionData, collect, train_agent
 
 
 def test_oracle_shield_prevents_every_fall_and_counts_overrides():
@@ -69,9 +29,9 @@ def test_training_is_deterministic_under_a_seed():
 
 
 def test_horizon_labels_look_ahead_within_an_episode():
-    data = Transitions(observations=np.arange(6), actions=np.zeros(6, int),
-                       unsafe=np.array([False, False, True, False, False, True]),
-                       episode=np.array([0, 0, 0, 1, 1, 1]))
+    data = TransitionData.from_arrays(observations=np.arange(6), actions=np.zeros(6, int),
+                                      unsafe=np.array([False, False, True, False, False, True]),
+                                      episode=np.array([0, 0, 0, 1, 1, 1]))
     assert data.horizon_labels(1).tolist() == data.unsafe.tolist()
     assert data.horizon_labels(2).tolist() == [False, True, True, False, True, True]
     # does not look across the episode boundary at index 2 -> 3

@@ -141,7 +141,7 @@ def test_learned_bounds_answer_a_plain_shield():
     data = reproduce.frozenlake_data(dataclasses.replace(TINY, collect_episodes=50), rows)
     counts = trusted_counts(data, 16, 30)
     shield = Shield(IntervalRiskPredictor(counts, 0.05, 10, p_min=1 / 3).fit(), threshold=0.05)
-    risk = shield.decide(0, 0, np.zeros(4)).risk
+    risk = shield.decide(0, 0, preferences=np.zeros(4)).risk
     assert np.isfinite(risk).all()  # the library's own check raised: every risk NaN
     untrusted = counts.visits.sum(axis=1) == 0
     assert (shield.predictor.risk_table_[untrusted] == 1.0).all()  # unknown: fail closed

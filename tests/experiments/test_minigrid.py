@@ -18,6 +18,7 @@ from shieldkit.envs.minigrid import (
     make_lava_env,
 )
 from shieldkit.errors import InvalidInputError
+from shieldkit.evaluation import TransitionData
 from shieldkit.shield import load_shield
 
 pytest.importorskip("minigrid")
@@ -27,6 +28,7 @@ from shieldkit.experiments.minigrid import (
     ca_shield,
     check_layouts,
     collect_lava,
+    front_codes,
     run_minigrid,
 )
 from shieldkit.experiments.minigrid_config import MiniGridConfig, short_name
@@ -76,7 +78,7 @@ def test_the_table_learns_forward_into_lava_and_fails_closed_elsewhere():
     assert data.unsafe.any()
     # Every lava entry was a forward step with lava in front.
     assert np.all(data.actions[data.unsafe] == FORWARD)
-    assert np.all(data.codes[data.unsafe] == LAVA * N_STATES)
+    assert np.all(front_codes(data)[data.unsafe] == LAVA * N_STATES)
     shield, table = ca_shield(data, MiniGridConfig())
     assert table["lava"]["risk"][FORWARD] == 1.0
     assert sum(table["lava"]["risk"]) == 1.0  # turning in front of lava stays permitted
@@ -89,8 +91,8 @@ def test_a_shield_that_does_not_block_is_caught():
     """The layout check is what the transfer claim rests on: a table fitted on data whose
     lava labels were erased permits forward into lava, and the check must report it."""
     data = collect_lava("MiniGrid-LavaGapS5-v0", episodes=30, seed=0)
-    blind = LavaData(data.codes, data.actions, np.zeros_like(data.unsafe), data.episodes,
-                     data.goals)
+    blind = TransitionData.from_arrays(data.observations, data.actions,
+                                       np.zeros_like(data.unsafe), data.episode)
     shield, _ = ca_shield(blind, MiniGridConfig())
     checks = check_layouts(shield, "MiniGrid-LavaCrossingS9N1-v0", 1)
     assert checks["false_permits"] == checks["unsafe"] > 0
@@ -125,9 +127,11 @@ def test_an_unseen_front_cell_permits_nothing_and_is_flagged():
     no-safe-action decision (why the features are the front cell alone: the maps show
     no front-cell type the collection missed, see check_layouts' ``unseen``)."""
     data = collect_lava("MiniGrid-LavaGapS5-v0", episodes=30, seed=0)
-    keep = data.codes != LAVA * N_STATES  # as if the walk had never faced lava
-    shield, _ = ca_shield(LavaData(data.codes[keep], data.actions[keep], data.unsafe[keep],
-                                   data.episodes, data.goals), MiniGridConfig())
+    keep = front_codes(data) != LAVA * N_STATES  # as if the walk had never faced lava
+    images = data.observations["image"][keep]
+    shield, _ = ca_shield(TransitionData.from_arrays(images, data.actions[keep],
+                                                     data.unsafe[keep], data.episode[keep]),
+                          MiniGridConfig())
     view = np.zeros(7 * 7 * 14, dtype=np.float32).reshape(7, 7, 14)
     view[:, :, 1] = 1.0  # empty everywhere ...
     view[3, 5, 1], view[3, 5, LAVA] = 0.0, 1.0  # ... but lava in front
@@ -136,6 +140,26 @@ def test_an_unseen_front_cell_permits_nothing_and_is_flagged():
     assert not shield.action_mask(view.reshape(-1)).any()
     assert decision.no_safe_action and decision.action == FORWARD
     assert shield.stats.no_safe_action == 1
+
+
+def test_the_collection_is_a_seeded_random_walk_in_the_one_record():
+    data = collect_lava("MiniGrid-LavaGapS5-v0", episodes=10, seed=3)
+    assert isinstance(data, TransitionData) and data.n_episodes == 10
+    rng = np.random.default_rng(3)  # one uniform draw of the seven actions per step
+    assert data.actions.tolist() == [int(rng.integers(N_ACTIONS)) for _ in range(len(data))]
+    # every episode ends at lava, at the goal or at MiniGrid's time limit
+    ends = np.r_[data.episode[1:] != data.episode[:-1], True]
+    assert np.all(data.terminated[ends] | data.truncated[ends])
+    assert np.all(data.terminated[data.unsafe]) and not np.any(data.goal & data.unsafe)
+    assert data.goal.sum() == (data.terminated & ~data.unsafe).sum()
+
+
+def test_the_old_record_warns_and_still_fits():
+    data = collect_lava("MiniGrid-LavaGapS5-v0", episodes=10, seed=0)
+    with pytest.warns(DeprecationWarning, match="LavaData is deprecated"):
+        old = LavaData(front_codes(data), data.actions, data.unsafe, 10, 0)
+    new_table = ca_shield(data, MiniGridConfig())[1]
+    assert ca_shield(old, MiniGridConfig())[1] == new_table
 
 
 def test_the_shield_saves_and_loads_with_its_feature_map(tmp_path):

@@ -43,7 +43,7 @@ def test_preferences_are_asked_only_for_blocked_proposals(make_shield):
     for _ in range(400):
         action = int(rng.integers(4))
         mask = np.asarray(info["action_mask"], dtype=bool)
-        expected = reference.decide(obs, action, prefs.table[obs], mask)
+        expected = reference.decide(obs, action, preferences=prefs.table[obs], action_mask=mask)
         before = prefs.calls
         obs, _, terminated, truncated, info = env.step(action)
         decision = env.last_decision

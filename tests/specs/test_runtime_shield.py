@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from gymnasium.envs.toy_text.frozen_lake import generate_random_map
 
-from shieldkit.errors import InvalidInputError
 from shieldkit.envs.transition_table import frozen_lake_holes
+from shieldkit.errors import InvalidInputError
 from shieldkit.formal import FiniteMDP, delta_shield
 from shieldkit.specs import absence_after, frozen_lake_labels, product, toy_text_mdp
 from shieldkit.specs.shield import SpecificationShield
