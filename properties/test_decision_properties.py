@@ -103,7 +103,8 @@ def scored_rows_fail_closed(shield_cls: type[Shield] = Shield, **given_settings:
                env_mask: np.ndarray | None, preferences: np.ndarray | None) -> None:
         shield, state = one_state_shield(np.zeros(K), threshold, precompute=False,
                                          shield_cls=shield_cls)
-        decision = shield.decide(state, proposal, preferences=preferences, action_mask=env_mask, scores=(risk, caller))
+        decision = shield.decide(state, proposal, preferences=preferences, action_mask=env_mask,
+                                 scores=(risk, caller))
         allowed = caller & _rule(risk, threshold)
         if env_mask is not None:
             allowed &= env_mask
@@ -271,7 +272,8 @@ class NotAboveThreshold(Shield):
             mask &= np.asarray(action_mask, dtype=bool)
         if mask[action]:
             return Decision(int(action), int(action), risk, mask, False, False)
-        return super().decide(state, action, preferences=preferences, action_mask=action_mask, scores=(risk, permitted))
+        return super().decide(state, action, preferences=preferences, action_mask=action_mask,
+                              scores=(risk, permitted))
 
 
 class ArgminWhenNothingIsSafe(Shield):

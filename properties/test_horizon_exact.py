@@ -1,10 +1,11 @@
 """The cart-pole horizon oracle is exact.
 
-Claim: ``CartPoleHorizonModel(params, setup, horizon=H + 1, backup=b).unsafe_actions(s)[a]``
-(and ``is_unsafe(s, a)``) is True exactly when an explicit rollout reaches the unsafe
-set: from ``s``, action ``a`` (step 1 of the horizon) and then ``H`` steps of ``b``, each through the public
-``CartPoleSim.set_state``/``step`` of a simulator the model does not share, visits a
-state with ``|theta| > unsafe_angle`` (one of the ``H + 1`` states after ``s``).
+Claim: ``CartPoleHorizonModel(params, setup, horizon=H + 1, backup=b)``'s
+``unsafe_actions(s)[a]`` (and ``is_unsafe(s, a)``) is True exactly when an explicit
+rollout reaches the unsafe set: from ``s``, action ``a`` (step 1 of the horizon) and then
+``H`` steps of ``b``, each through the public ``CartPoleSim.set_state``/``step`` of a
+simulator the model does not share, visits a state with ``|theta| > unsafe_angle`` (one
+of the ``H + 1`` states after ``s``).
 
 The model takes shortcuts that this checks against the plain definition: the inlined
 default controller, the next angle from Euler's update instead of a step, and a memo

@@ -49,7 +49,8 @@ def shielded_run_machine(make_env: Callable[[], Any], make_shield: Callable[[], 
                                                max_size=n_actions))
         def propose(self, action: int, preferences: list[float] | None) -> None:
             mask = self.info.get("action_mask") if use_mask else None
-            decision = self.shield.decide(self.obs, action, preferences=preferences, action_mask=mask)
+            decision = self.shield.decide(self.obs, action, preferences=preferences,
+                                          action_mask=mask)
             self.obs, _, terminated, truncated, info = self.env.step(decision.action)
             self.last = (decision, info)
             self.info = info

@@ -10,7 +10,6 @@ predictor expects to lead into an unsafe state, replacing them through a fallbac
 from shieldkit import compare as _compare_module  # noqa: F401
 from shieldkit import envs  # registers the Gymnasium ids
 from shieldkit import verify as _verify_module  # noqa: F401
-from shieldkit.shield.decision import BatchDecision, Decision, ShieldStats
 from shieldkit.errors import (
     BackendContractError,
     InvalidInputError,
@@ -40,6 +39,7 @@ from shieldkit.predictors import (
     load_predictor,
 )
 from shieldkit.shield import Shield, load_shield
+from shieldkit.shield.decision import BatchDecision, Decision, ShieldStats
 from shieldkit.verification import VerificationReport, verify
 from shieldkit.wrappers import ShieldWrapper, VectorShieldWrapper
 

@@ -29,9 +29,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shieldkit._validation import check_int, check_probability
-from shieldkit.shield.decision import permitted as permitted_by_rule
 from shieldkit.errors import InvalidInputError, ShieldkitError
 from shieldkit.evaluation.figures import new_figure, save_png
+from shieldkit.shield.decision import permitted as permitted_by_rule
 from shieldkit.verification.oracle import oracle_labels
 
 if TYPE_CHECKING:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,9 +22,7 @@ import numpy as np
 from shieldkit._seeding import UniformStream, check_random_state
 from shieldkit._validation import check_int
 from shieldkit.errors import InvalidInputError, PersistenceError
-
-#: Signature of a user fallback: ``(state, proposed, risk, permitted) -> action``.
-FallbackCallable = Callable[[Any, int, np.ndarray, np.ndarray], int]
+from shieldkit.types import FallbackCallable, NonePermittedCallable
 
 
 def least_risky_of(candidates: Sequence[int], risk: Sequence[float]) -> int:
@@ -311,9 +309,6 @@ def make_fallback(spec: str | Fallback | FallbackCallable) -> Fallback:
     raise InvalidInputError(f"fallback == {spec!r}, must be a name, a Fallback or a callable")
 
 
-#: Signature of a user's choice when nothing is permitted: ``(state, proposed, risk) ->
-#: action`` (``risk``: a copy of the state's risks, shape (n_actions,), NaN where unknown).
-NonePermittedCallable = Callable[[Any, int, np.ndarray], int]
 #: What ``Shield(..., when_none_permitted=...)`` accepts.
 NonePermittedSpec = str | int | np.integer | NonePermittedCallable
 

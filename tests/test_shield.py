@@ -626,5 +626,5 @@ def test_a_broken_predictor_does_not_let_the_proposal_through():
         assert decision.no_safe_action and decision.action == expected
         assert decision.overridden and shield.stats.predictor_failures == 1
     masked = Shield(predictor, fallback="fixed:2", precompute=False)
-    decision = masked.decide(np.zeros(1), 0, preferences=None, action_mask=[True, True, False, True])
+    decision = masked.decide(np.zeros(1), 0, action_mask=[True, True, False, True])
     assert decision.action in (0, 1, 3) and masked.stats.fallback_rejections == 1

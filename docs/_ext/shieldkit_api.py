@@ -50,6 +50,8 @@ PUBLIC_MODULES = (
     "shieldkit.features",
     "shieldkit.discretize",
     "shieldkit.errors",
+    "shieldkit.info",
+    "shieldkit.types",
     "shieldkit.persistence",
     "shieldkit.predictors",
     "shieldkit.envs",

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,9 +42,7 @@ import numpy as np
 
 from shieldkit._validation import check_probability
 from shieldkit.errors import InvalidInputError
-
-#: ``unsafe(state, action, next_state, reward) -> bool``: whether one outcome is unsafe.
-OutcomePredicate = Callable[[int, int, int, float], bool]
+from shieldkit.types import OutcomePredicate
 
 #: Gymnasium's reward for stepping into the cliff of ``CliffWalking-v1``.
 CLIFF_REWARD = -100.0

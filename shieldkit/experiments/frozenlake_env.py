@@ -27,6 +27,7 @@ from shieldkit.envs.transition_table import frozen_lake_holes
 from shieldkit.errors import InvalidInputError
 from shieldkit.features import FeatureMap
 from shieldkit.formal import FiniteMDP, analyse, winning_actions, winning_region
+from shieldkit.info import GOAL, safety_info
 from shieldkit.wrappers.labels import LabelUnsafe
 
 #: FrozenLake's action order and the (row, col) step of each action.
@@ -103,7 +104,8 @@ class ControlledFrozenLake(FrozenLakeEnv):
         if fell:
             self.s = self.start  # back to the start; the episode goes on
             obs, terminated = self.start, False
-        info.update(unsafe=fell, cost=float(fell), goal=bool(terminated))
+        info.update(safety_info(bool(fell)))
+        info[GOAL] = bool(terminated)
         return obs, reward, terminated, truncated, info
 
 

@@ -38,6 +38,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from shieldkit._validation import check_choice, check_int
 from shieldkit.errors import InvalidInputError
+from shieldkit.info import EXECUTED, PROPOSED, shield_report
 from shieldkit.learners.preferences import ModelPreferences
 
 #: A step whose stored action must change: (row, [(env, proposed, executed)], snapshot).
@@ -133,12 +134,12 @@ class ShieldCallback(BaseCallback):
         """The step's environments whose executed action is not the proposal."""
         changes = []
         for env, info in enumerate(infos):
-            decision = info.get("shield")
+            decision = shield_report(info)
             if decision is None:
                 raise RuntimeError("ShieldCallback(learn_from='executed'): a step without "
                                    "info['shield']; train on a ShieldWrapper environment")
-            if decision["executed"] != decision["proposed"]:
-                changes.append((env, int(decision["proposed"]), int(decision["executed"])))
+            if decision[EXECUTED] != decision[PROPOSED]:
+                changes.append((env, int(decision[PROPOSED]), int(decision[EXECUTED])))
         if not changes:
             return None
         snapshot = (self.preferences.snapshot()

@@ -12,7 +12,6 @@ verification, calibration and the testing helpers share.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -20,9 +19,7 @@ import numpy as np
 from shieldkit.errors import InvalidInputError
 from shieldkit.predictors.base import EffectPredictor
 from shieldkit.shield import Shield
-
-#: ``oracle(observation) -> bool array (n_actions,)``: which actions are truly unsafe.
-OracleFunction = Callable[[Any], np.ndarray]
+from shieldkit.types import OracleFunction
 
 
 def as_oracle(oracle: Any) -> OracleFunction:

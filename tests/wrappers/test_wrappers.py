@@ -361,7 +361,8 @@ def test_a_risk_budget_shield_with_preferences_decides_as_decide_does():
             wrapper._env_mask = mask  # as a reset with info["action_mask"] would set it
             answers.append(wrapper._gate(state, proposal).action)
         else:
-            answers.append(shield.decide(state, proposal, preferences=prefs(state), action_mask=mask).action)
+            answers.append(shield.decide(state, proposal, preferences=prefs(state),
+                                         action_mask=mask).action)
     assert answers[0] == answers[1]
     assert mask[answers[1]]  # an available action
 
@@ -427,7 +428,8 @@ def test_the_wrapper_decides_as_decide_does_and_counts_once(fallback, masks_firs
         if masks_first:
             env.action_masks()
         proposal = int(rng.integers(4))
-        expected = twin.decide(obs, proposal, preferences=preferences[int(obs[0])], action_mask=info["action_mask"])
+        expected = twin.decide(obs, proposal, preferences=preferences[int(obs[0])],
+                               action_mask=info["action_mask"])
         obs, _, _, _, info = env.step(proposal)
         got = env.last_decision
         assert (got.action, got.overridden, got.no_safe_action) == (
