@@ -162,3 +162,21 @@ def test_the_successor_table_and_the_monitor_agree(spec, monkeypatch):
                 shield.observe(obs, action, nxt)
             assert fast.memory() == generic.memory(), (episode, obs, action, nxt)
             obs, done = nxt, terminated or truncated
+
+
+def test_compare_runs_a_specification_shield():
+    """compare() drives the episode contract through its episode loop: under the exact
+    shield of "the goal only after the checkpoint" (and the holes), no agent falls."""
+    from shieldkit import compare
+    from shieldkit.specs import compile_formula
+    from shieldkit.wrappers import LabelUnsafe
+
+    env = gym.make("FrozenLake-v1", is_slippery=False, max_episode_steps=30)
+    mdp, terminal = toy_text_mdp(env, frozen_lake_holes(env))
+    spec = product(mdp, compile_formula("G (goal -> O checkpoint)"),
+                   frozen_lake_labels(env, {"checkpoint": [6]}), terminal_states=terminal)
+    result = compare(LabelUnsafe(env, frozen_lake_holes(env)),
+                     {"spec": SpecificationShield(spec)}, seeds=2, episodes=20,
+                     progress=False)
+    assert result.metric("spec", "unsafe").sum() == 0
+    assert result.metric("none", "unsafe").sum() > 0
