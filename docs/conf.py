@@ -90,6 +90,8 @@ _EXTERNAL = ("numpy", "np", "npt", "gymnasium", "gym", "torch", "sklearn", "scip
              "dataclasses", "enum", "types", "concurrent", "zipfile", "json", "io",
              "builtins", "stable_baselines3", "sb3_contrib", "minigrid")
 _BUILTINS = sorted(name for name in dir(builtins) if not name.startswith("_"))
+# A TypeVar in a signature (persistence.rebuild(config, base: type[T]) -> T) is no target.
+nitpick_ignore = [("py:class", "shieldkit.persistence.T")]
 nitpick_ignore_regex = [
     (r"py:.*", rf"({'|'.join(map(re.escape, _EXTERNAL))})(\..+)?"),
     (r"py:.*", rf"({'|'.join(map(re.escape, _BUILTINS))})"),

@@ -94,6 +94,8 @@ class TransitionTable:
     n_states)``, a probability that is not finite and >= 0, a reward that is not a
     number. An action may have no outcomes (an empty list).
 
+    Every array is read-only.
+
     Attributes
     ----------
     n_states, n_actions : int
@@ -108,8 +110,6 @@ class TransitionTable:
     initial : ndarray of float64, shape (n_states,), or None
         The initial state distribution (``env.unwrapped.initial_state_distrib``,
         normalised to sum 1) when :meth:`from_env` found one.
-
-    Every array is read-only.
 
     Examples
     --------

@@ -47,7 +47,7 @@ __all__ = ["METRICS", "EpisodeLog", "EpisodeMetrics", "EpisodicAgent", "StepCall
 
 class EpisodicAgent(Protocol):
     """What :func:`run_episodes` needs of an agent that acts one step at a time: only
-    :meth:`propose` (a :class:`~shieldkit.agents.TabularAgent` has every method below).
+    ``propose`` (a :class:`~shieldkit.agents.TabularAgent` has every method below).
 
     The loop also calls these when the agent has them:
 
@@ -98,7 +98,7 @@ class EpisodeMetrics:
 
     Feed it every executed step (:meth:`step`), the gates a loop makes itself
     (:meth:`gated`) or times elsewhere (:meth:`add_gate_time`), and close each episode
-    (:meth:`end_episode`); :attr:`log` then holds one entry per closed episode.
+    (:meth:`end_episode`); ``log`` then holds one entry per closed episode.
 
     Attributes
     ----------
@@ -152,7 +152,7 @@ class EpisodeMetrics:
 
     def gated(self, decision: Any, elapsed_ns: int) -> None:
         """Count one decision the loop's own shield made for an executed step (a
-        :class:`~shieldkit.decision.Decision`) and the nanoseconds it took."""
+        :class:`~shieldkit.shield.decision.Decision`) and the nanoseconds it took."""
         self._overrides += decision.overridden
         self._no_safe += decision.no_safe_action
         self._gate_ns += elapsed_ns

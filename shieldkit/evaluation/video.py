@@ -70,7 +70,7 @@ class EpisodeRecording:
         The GIF written, if any.
     metrics : dict of str to float
         The episode's value of every metric of
-        :data:`~shieldkit.evaluation.episodes.METRICS`, as the episode loop counts them
+        ``shieldkit.evaluation.episodes.METRICS``, as the episode loop counts them
         for training runs (``overrides`` from ``info["shield"]``; ``gate_us`` is 0: the
         wrapper's gate is not timed here).
     """

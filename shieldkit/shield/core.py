@@ -2,12 +2,12 @@
 
 One decision, top to bottom (each step a call into the module named):
 
-1. :meth:`Shield.decide` checks the proposal and asks :meth:`Shield._row` for the
+1. :meth:`Shield.decide` checks the proposal and asks ``Shield._row`` for the
    observation's scored :class:`~shieldkit.shield.rows.Row`: from the precomputed
    :class:`~shieldkit.shield.table.DecisionTable` when the observation space is finite,
    else from the live :class:`~shieldkit.shield.scorer.Scorer` (one predictor call for
    every action, the permission rule of :mod:`shieldkit.shield.decision`, fail-closed).
-2. A permitted proposal's decision is the row's :attr:`~shieldkit.shield.rows.Row.kept`
+2. A permitted proposal's decision is the row's ``kept``
    entry; the counters record it.
 3. A blocked one goes to the :class:`~shieldkit.shield.replacer.Replacer`: the fallback
    and its re-check, or the no-safe-action rule; it records the decision.
@@ -199,7 +199,7 @@ class Shield:
 
     @property
     def episodic(self) -> bool:
-        """The old name of :attr:`stateful`."""
+        """The old name of ``stateful``."""
         return self.stateful
 
     # ------------------------------------------------------------------ the episode contract

@@ -13,8 +13,7 @@ cannot be trusted either: the fallback chooses among the available actions (a
 
 A replacement that depends on nothing but the row (a fallback that reads no
 preferences and draws no random numbers, or the no-safe rule without a callable) is
-decided once per cached row and proposal and kept in :attr:`Row.fixed
-<shieldkit.shield.rows.Row.fixed>`.
+decided once per cached row and proposal and kept in ``Row.fixed``.
 """
 
 from __future__ import annotations

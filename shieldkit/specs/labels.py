@@ -67,7 +67,7 @@ class Labeller:
         return self.label(observation, action, next_observation, info)
 
     def outcome_letters(self, mdp: FiniteMDP) -> np.ndarray:
-        """The letter (bitmask over :attr:`propositions`) of every stored outcome of
+        """The letter (bitmask over ``propositions``) of every stored outcome of
         ``mdp.transitions`` that enters a state, in storage order; shape (nnz,), int64
         (entries of the FAIL and DONE columns are 0 and never read)."""
         raise InvalidInputError(f"{type(self).__name__} labels run-time steps only; a "

@@ -6,21 +6,21 @@ tests check that :func:`~shieldkit.specs.compile_formula` of it gives the same a
 and that both agree with the pattern's definition on every short trace). ``p`` and ``q``
 are proposition names; "step" means one valuation of the trace.
 
-===========================  ======================================  ====================
-pattern                      violated when                           past formula
-===========================  ======================================  ====================
-``absence(p)``               ``p`` holds at some step                ``G !p``
-``universality(p)``          ``p`` fails at some step                ``G p``
-``precedence(p, q)``         ``p`` holds before any ``q`` has        ``G (p -> O q)``
-                             (``strict``: before the step of ``p``)  (``Y O q``)
-``absence_after(p, q)``      ``q`` holds once ``p`` has held         ``G (O p -> !q)``
-                             (``strict``: after the step of ``p``)   (``Y O p``)
-``bounded_response(p, q,     ``p`` holds at ``i`` and ``q`` at none  ``G (Y^k p ->
-k)``                         of the steps ``i .. i + k``             O[<=k] q)``
-``bounded_existence(p, k)``  ``p`` holds at more than ``k`` steps    nested ``Y O``
-``bounded_consecutive(p,     ``p`` holds at more than ``k``          ``G !(p & Y p &
-k)``                         consecutive steps                       ... & Y^k p)``
-===========================  ======================================  ====================
+=============================  ======================================  ======================
+pattern                        violated when                           past formula
+=============================  ======================================  ======================
+``absence(p)``                 ``p`` holds at some step                ``G !p``
+``universality(p)``            ``p`` fails at some step                ``G p``
+``precedence(p, q)``           ``p`` holds before any ``q`` has        ``G (p -> O q)``
+                               (``strict``: before the step of ``p``)  (``Y O q``)
+``absence_after(p, q)``        ``q`` holds once ``p`` has held         ``G (O p -> !q)``
+                               (``strict``: after the step of ``p``)   (``Y O p``)
+``bounded_response(p, q, k)``  ``p`` holds at ``i`` and ``q`` at none  ``G (Y^k p ->
+                               of the steps ``i .. i + k``             O[<=k] q)``
+``bounded_existence(p, k)``    ``p`` holds at more than ``k`` steps    nested ``Y O``
+``bounded_consecutive(p, k)``  ``p`` holds at more than ``k``          ``G !(p & ... &
+                               consecutive steps                       Y^k p)``
+=============================  ======================================  ======================
 
 The state numbers: 0 is initial; the bad state is the last. The counters (response,
 existence, consecutive) have ``k + 2`` states.

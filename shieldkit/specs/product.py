@@ -22,8 +22,8 @@ MDP without an unsafe set). So ``analyse``, ``winning_region``, ``delta_shield``
   (:func:`toy_text_mdp` builds such an MDP from a Gymnasium table): entering one, the
   automaton reads its label, and the outcome is FAIL if that is a violation, else DONE.
 
-The map between product indices and pairs: :attr:`ProductMDP.mdp_states` and
-:attr:`ProductMDP.automaton_states` (index -> pair), :meth:`ProductMDP.state_of` and
+The map between product indices and pairs: ``ProductMDP.mdp_states`` and
+``ProductMDP.automaton_states`` (index -> pair), :meth:`ProductMDP.state_of` and
 :meth:`ProductMDP.states_of` (pair -> index).
 """
 
