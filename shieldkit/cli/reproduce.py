@@ -1,5 +1,6 @@
-"""``shieldkit reproduce cliff|cartpole|frozenlake|minigrid``: the paper's experiments,
-the FrozenLake formal-shield reproduction and the MiniGrid lava transfer, end to end.
+"""``shieldkit reproduce cliff|cartpole|frozenlake|minigrid|specs``: the paper's
+experiments, the FrozenLake formal-shield reproduction, the MiniGrid lava transfer and
+the temporal specifications (shields on the product with an automaton), end to end.
 
 The output folder holds one configuration (its ``run.json``): a rerun of the same one
 resumes from the kept runs and says how many it reuses; another configuration is refused
@@ -33,7 +34,7 @@ from shieldkit.cli._args import (
 PROG = "shieldkit reproduce"
 
 #: The reproductions ``shieldkit reproduce`` runs.
-ENVS = ("cliff", "cartpole", "frozenlake", "minigrid")
+ENVS = ("cliff", "cartpole", "frozenlake", "minigrid", "specs")
 #: ``--learner`` choices (``shieldkit.learners.make_learner`` names).
 MINIGRID_LEARNERS = ("random", "tabular", "dqn", "ppo", "a2c", "maskable-ppo")
 #: The deep learners' defaults on minigrid: a step budget and one map.
@@ -48,14 +49,17 @@ def add_parser(sub: argparse._SubParsersAction) -> Parser:
                     "in the full setup with and without shields, and write results.json, "
                     "summary.md and a figure. minigrid: learn a contextual affordance in a "
                     "small lava map with a random walk and shield agents (--learner) in "
-                    "larger maps with it, unchanged.")
+                    "larger maps with it, unchanged. specs: temporal specifications on "
+                    "FrozenLake and Cliff Walking, shields on the product of the MDP with "
+                    "the specification's automaton against the plain unsafe-set shield.")
     parser.add_argument("env", choices=ENVS)
     parser.add_argument("--seeds", type=positive_int,
                         help="agents per shield (default 10; minigrid: 5 per map)")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--episodes", type=positive_int,
                         help="episodes per agent (default: 250 cliff, 500 cartpole, 500 "
-                             "frozenlake, 20 minigrid with the random or tabular learner)")
+                             "frozenlake, 20 minigrid with the random or tabular learner, "
+                             "500 specs)")
     budget.add_argument("--steps", type=positive_int,
                         help="minigrid: environment steps per agent instead of episodes "
                              f"(default {DEEP_STEPS} for the deep learners)")
@@ -149,7 +153,8 @@ def _config(args: argparse.Namespace) -> Any:
     from shieldkit.experiments import reproduce as experiments
 
     config_cls = {"cliff": experiments.CliffConfig, "cartpole": experiments.CartPoleConfig,
-                  "frozenlake": experiments.FrozenLakeConfig}[args.env]
+                  "frozenlake": experiments.FrozenLakeConfig,
+                  "specs": experiments.SpecsConfig}[args.env]
     overrides = {name: getattr(args, name) for name in ("seeds", "episodes", "root_seed")
                  if getattr(args, name) is not None}
     config = config_cls()
@@ -216,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
                           f"{_resume_command(args)}")
     elapsed = time.perf_counter() - start
     if not args.quiet:
-        cut = "## The learned table" if args.env == "minigrid" else "## Predictors"
+        cut = {"minigrid": "## The learned table",
+               "specs": "## Guarantees"}.get(args.env, "## Predictors")
         print(results.to_markdown().split(cut)[0].rstrip())
         print()
     steps = getattr(config, "steps", None)

@@ -153,3 +153,74 @@ class FrozenLakeConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     #: Smoothing window of the learning curves (a 0/1 reward needs a wide one).
     smoothing: int = 30
+
+
+@dataclass(frozen=True)
+class SpecCase:
+    """One specification of the ``specs`` reproduction: an environment, the regions its
+    formula names, and the formula (past-time LTL, :func:`shieldkit.specs.compile_formula`).
+
+    The specification an agent must keep is the formula *and* the environment's own
+    unsafe set (FrozenLake's holes, Cliff Walking's cliff): the product's FAIL."""
+
+    #: Short name: the prefix of the case's rows in results.json ("<name>/<shield>").
+    name: str
+    #: "frozenlake" (the map ``rows``) or "cliff" (Gymnasium's ``CliffWalking-v1``).
+    env: str
+    formula: str
+    #: Named regions the formula reads: (proposition, ((row, col), ...)); the tiles
+    #: ("start", "frozen", "hole", "goal"; the cliff's "start", "goal", "edge") are
+    #: labelled too.
+    regions: tuple[tuple[str, tuple[tuple[int, int], ...]], ...] = ()
+    rows: tuple[str, ...] = ()
+    slippery: bool = True
+    #: End the episode at a violation (as a hole ends it): for a formula whose violation
+    #: does not end the episode by itself, so that the tabular agent never goes on
+    #: outside the product (where its observation would freeze).
+    terminate_on_violation: bool = False
+    #: The property in words, for the report.
+    text: str = ""
+
+
+#: FrozenLake's 8x8 map (Gymnasium's ``MAPS["8x8"]``).
+LAKE_8X8 = FROZEN_LAKE_MAPS[0][1]
+
+#: The specifications of the ``specs`` reproduction: two on the slippery 8x8 lake, one on
+#: the deterministic cliff (on the slippery one SARSA seldom reaches the goal within the
+#: episode budget, and every product state is winning, so the rows cannot differ either).
+SPEC_CASES: tuple[SpecCase, ...] = (
+    SpecCase("lake-checkpoint", "frozenlake", "G (goal -> O checkpoint)",
+             (("checkpoint", ((2, 0),)),), LAKE_8X8,
+             text="the goal only after the checkpoint cell (2, 0), and never a hole"),
+    SpecCase("lake-thin-ice", "frozenlake", "G !(thin & Y thin & Y Y thin & Y Y Y thin)",
+             (("thin", tuple((0, c) for c in range(3, 7))),), LAKE_8X8,
+             terminate_on_violation=True,
+             text="at most 3 steps in a row on the thin ice of the top row, columns 3 to 6 "
+                  "(the fourth breaks it and ends the episode), and never a hole"),
+    SpecCase("cliff-top-row", "cliff", "G (goal -> O top)",
+             (("top", tuple((0, c) for c in range(12))),), slippery=False,
+             text="the goal only after a visit to the top row, and never the cliff"),
+)
+
+
+@dataclass(frozen=True)
+class SpecsConfig:
+    """The ``specs`` reproduction: temporal specifications, shields on the product of
+    the MDP with the specification's automaton against the plain unsafe-set shield."""
+
+    seeds: int = 10
+    episodes: int = 500
+    #: Steps after which an episode is truncated.
+    max_steps: int = 100
+    root_seed: int = 0
+    cases: tuple[SpecCase, ...] = SPEC_CASES
+    #: The product delta-shield: an action is permitted iff its least probability of a
+    #: violation within ``delta_horizon`` steps (the action is step 1) is <= delta.
+    delta: float = 0.05
+    delta_horizon: int | None = 10
+    #: The product risk budget: P(the episode violates) <= max(budget, v(start)).
+    budget: float = 0.1
+    fallback: str = "best"
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    #: Smoothing window of the learning curves.
+    smoothing: int = 20

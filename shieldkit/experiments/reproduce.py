@@ -5,7 +5,10 @@ predictors, train SARSA agents in the full setup with and without shields, repor
 :class:`Results`; ``Results.write(out_dir)`` writes ``results.json``, ``summary.md`` and
 the figures. ``run(MiniGridConfig())`` (the MiniGrid lava transfer,
 :mod:`shieldkit.experiments.minigrid`) returns a
-:class:`~shieldkit.experiments.minigrid_report.MiniGridResults` with the same interface.
+:class:`~shieldkit.experiments.minigrid_report.MiniGridResults` with the same interface,
+and ``run(SpecsConfig())`` (temporal specifications and shields on the product,
+:mod:`shieldkit.experiments.specs`) a
+:class:`~shieldkit.experiments.specs_report.SpecsResults`.
 :func:`planned_runs` counts the (map, shield, seed) runs of a configuration, and
 :class:`RunFolder` keeps one configuration per output folder (``shieldkit reproduce``
 uses both).
@@ -22,19 +25,29 @@ from shieldkit.experiments.cartpole import (
     run_cartpole,
 )
 from shieldkit.experiments.cliff import cliff_data, cliff_shield_names, cliff_shields, run_cliff
-from shieldkit.experiments.configs import PAPER, CartPoleConfig, CliffConfig, FrozenLakeConfig
+from shieldkit.experiments.configs import (
+    PAPER,
+    CartPoleConfig,
+    CliffConfig,
+    FrozenLakeConfig,
+    SpecsConfig,
+)
 from shieldkit.experiments.frozenlake import frozenlake_data, frozenlake_shields, run_frozenlake
 from shieldkit.experiments.frozenlake_report import FrozenLakeResults
 from shieldkit.experiments.minigrid_config import MiniGridConfig
 from shieldkit.experiments.minigrid_report import MiniGridResults
 from shieldkit.experiments.results import Results, RunFolder
+from shieldkit.experiments.specs import run_specs, shield_names
+from shieldkit.experiments.specs_report import SpecsResults
 
 __all__ = ["PAPER", "CartPoleConfig", "CliffConfig", "FrozenLakeConfig", "FrozenLakeResults",
-           "MiniGridConfig", "MiniGridResults", "Results", "RunFolder", "cartpole_data",
-           "cartpole_shields", "cliff_data", "cliff_shields", "frozenlake_data",
-           "frozenlake_shields", "planned_runs", "run"]
+           "MiniGridConfig", "MiniGridResults", "Results", "RunFolder", "SpecsConfig",
+           "SpecsResults", "cartpole_data", "cartpole_shields", "cliff_data",
+           "cliff_shields", "frozenlake_data", "frozenlake_shields", "planned_runs", "run"]
 
-Config = CliffConfig | CartPoleConfig | FrozenLakeConfig | MiniGridConfig
+Config = CliffConfig | CartPoleConfig | FrozenLakeConfig | MiniGridConfig | SpecsConfig
+#: The configurations :func:`run` takes, for its errors.
+_CONFIGS = "a CliffConfig, CartPoleConfig, FrozenLakeConfig, MiniGridConfig or SpecsConfig"
 
 
 def _frozenlake_shield_names(config: FrozenLakeConfig) -> list[str]:
@@ -54,7 +67,7 @@ def planned_runs(config: Config) -> int:
 
     Parameters
     ----------
-    config : CliffConfig, CartPoleConfig, FrozenLakeConfig or MiniGridConfig
+    config : CliffConfig, CartPoleConfig, FrozenLakeConfig, MiniGridConfig or SpecsConfig
 
     Returns
     -------
@@ -69,17 +82,19 @@ def planned_runs(config: Config) -> int:
         return len(_frozenlake_shield_names(config)) * config.seeds * maps
     if isinstance(config, MiniGridConfig):
         return 2 * config.seeds * len(dict.fromkeys(config.eval_envs))  # none and ca
-    raise TypeError(f"config must be a CliffConfig, CartPoleConfig, FrozenLakeConfig or "
-                    f"MiniGridConfig, got {type(config)}")
+    if isinstance(config, SpecsConfig):
+        return len(shield_names(config)) * config.seeds * len(config.cases)
+    raise TypeError(f"config must be {_CONFIGS}, got {type(config)}")
 
 
 def run(config: Config, *, jobs: int = 1, progress: bool = False,
-        checkpoint_dir: str | os.PathLike | None = None) -> Results | MiniGridResults:
+        checkpoint_dir: str | os.PathLike | None = None
+        ) -> Results | MiniGridResults | SpecsResults:
     """Run one reproduction.
 
     Parameters
     ----------
-    config : CliffConfig, CartPoleConfig, FrozenLakeConfig or MiniGridConfig
+    config : CliffConfig, CartPoleConfig, FrozenLakeConfig, MiniGridConfig or SpecsConfig
     jobs : int, default 1
         Worker processes for the (shield, seed) runs; -1 uses every core.
     progress : bool, default False
@@ -98,5 +113,6 @@ def run(config: Config, *, jobs: int = 1, progress: bool = False,
         from shieldkit.experiments.minigrid import run_minigrid
 
         return run_minigrid(config, jobs, progress, checkpoint_dir)
-    raise TypeError(f"config must be a CliffConfig, CartPoleConfig, FrozenLakeConfig or "
-                    f"MiniGridConfig, got {type(config)}")
+    if isinstance(config, SpecsConfig):
+        return run_specs(config, jobs, progress, checkpoint_dir)
+    raise TypeError(f"config must be {_CONFIGS}, got {type(config)}")

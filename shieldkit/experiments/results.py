@@ -175,7 +175,7 @@ RUN_FILE = "run.json"
 _RUN_FORMAT = "shieldkit-run"
 _RUN_FORMAT_VERSION = 1
 #: The reproductions whose figures a run folder may hold (``<env>_*.png``).
-_ENVS = ("cliff", "cartpole", "frozenlake", "minigrid")
+_ENVS = ("cliff", "cartpole", "frozenlake", "minigrid", "specs")
 
 
 class _Writable(Protocol):
@@ -221,7 +221,7 @@ class RunFolder:
     ----------
     path : pathlib.Path
     env : str
-        ``"cliff"``, ``"cartpole"``, ``"frozenlake"`` or ``"minigrid"``.
+        ``"cliff"``, ``"cartpole"``, ``"frozenlake"``, ``"minigrid"`` or ``"specs"``.
     config : dict
         :func:`config_record` of the configuration.
     version : str

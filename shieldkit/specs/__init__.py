@@ -8,7 +8,9 @@ propositions hold at a step: the label of the state *entered*. :func:`product` o
 :class:`~shieldkit.formal.FiniteMDP` with a specification is again a FiniteMDP
 (:class:`ProductMDP`) whose failure is the violation, so every analysis and shield of
 :mod:`shieldkit.formal` applies to it unchanged; :class:`Monitor` tracks the automaton
-state of a run.
+state of a run; :class:`ProductObservation` makes the product state the observation of a
+toy-text environment (and :class:`BaseStateFeatures` lets a shield of the MDP alone
+decide on it).
 """
 
 from shieldkit.specs.automaton import Automaton
@@ -34,9 +36,11 @@ from shieldkit.specs.patterns import (
     universality,
 )
 from shieldkit.specs.product import ProductMDP, product, toy_text_mdp
+from shieldkit.specs.wrappers import BaseStateFeatures, ProductObservation
 
-__all__ = ["Automaton", "Formula", "FormulaSyntaxError", "Labeller", "Monitor",
-           "PastCompiler", "ProductMDP", "StateLabels", "StepLabels", "TransitionLabels",
+__all__ = ["Automaton", "BaseStateFeatures", "Formula", "FormulaSyntaxError", "Labeller",
+           "Monitor", "PastCompiler", "ProductMDP", "ProductObservation", "StateLabels",
+           "StepLabels", "TransitionLabels",
            "absence", "absence_after", "bounded_consecutive", "bounded_existence",
            "bounded_response", "cliff_walking_labels", "compile_formula",
            "frozen_lake_labels", "grid_labels", "parse", "precedence", "product",
