@@ -78,6 +78,7 @@ PUBLIC_MODULES = (
     "shieldkit.experiments.cartpole",
     "shieldkit.experiments.frozenlake",
     "shieldkit.experiments.minigrid",
+    "shieldkit.experiments.specs",
 )
 
 #: A class page documents the members defined in classes of these packages (not those
