@@ -154,6 +154,11 @@ class Shield:
                   and features.n_observations <= MAX_PRECOMPUTED_OBSERVATIONS)
         self._table = (build_table(predictor, features, self._threshold)
                        if precompute and finite and features is not None else None)
+        # A stateless precomputed shield answers a permitted, unmasked proposal from one
+        # dict; a stateful one must read its memory first (None: no such shortcut).
+        self._permitted_decisions = (self._table.permitted_decisions
+                                     if self._table is not None and not self.stateful
+                                     else None)
 
     # ------------------------------------------------------------------ read-only parts
     @property
@@ -354,6 +359,15 @@ class Shield:
         """
         if legacy:
             preferences, action_mask = _legacy_arguments(legacy, preferences, action_mask)
+        permitted_decisions = self._permitted_decisions
+        if permitted_decisions is not None and action_mask is None and scores is None:
+            try:
+                decision = permitted_decisions.get((observation, action))
+            except TypeError:  # an unhashable observation (an array): the table's key
+                decision = None
+            if decision is not None and action.__class__ in _INT_TYPES:
+                self._stats.record_kept()
+                return decision
         if action.__class__ not in _INT_TYPES or not 0 <= action < self._n_actions:
             self._check_action(action)
         row = self._row(observation, action_mask, scores, env)

@@ -66,6 +66,11 @@ class DecisionTable:
                                  tuple(np.flatnonzero(mask_row).tolist()), every_action,
                                  cached=True)
         self.masked: dict[tuple[Any, bytes], Row] = {}
+        #: ``(observation, action) -> Decision`` for every permitted pair: the decision
+        #: of a permitted proposal without an environment mask, one lookup away.
+        self.permitted_decisions: dict[tuple[Any, int], Any] = {
+            (obs, action): decision for obs, row in self.rows.items()
+            for action, decision in enumerate(row.kept) if decision is not None}
 
     def row(self, observation: Any, action_mask: Any = None) -> Row:
         """The row of ``observation`` within ``action_mask`` (array-like of bool or 0/1,
