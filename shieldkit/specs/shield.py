@@ -99,6 +99,9 @@ class SpecificationShield(StatefulShield):
         self.product = product
         self._successors = _successor_table(product)
         self._n_base = product.base.n_states
+        # Per product state, as Python ints: read at every step.
+        self._mdp_state_of = product.mdp_states.tolist()
+        self._automaton_state_of = product.automaton_states.tolist()
 
     @property
     def delta(self) -> float:
@@ -120,9 +123,9 @@ class SpecificationShield(StatefulShield):
         if (successors is not None and (next_observation.__class__ is int
                                         or isinstance(next_observation, np.integer))
                 and 0 <= next_observation < self._n_base):
-            index = int(successors[memory, next_observation])
+            index = successors.item(memory, next_observation)
             return None if index < 0 else index
-        q = self.product.monitor.step(self.product.pair(memory)[1], observation, action,
+        q = self.product.monitor.step(self._automaton_state_of[memory], observation, action,
                                       next_observation, info)
         if not self.product.has_state(int(next_observation), q):
             return None
@@ -138,11 +141,10 @@ class SpecificationShield(StatefulShield):
 
     def scoring_state(self, memory: int, observation: Any) -> int:
         """The product state the risks are read in."""
-        if self.product.mdp_states[memory] != observation:
+        if self._mdp_state_of[memory] != observation:
             raise InvalidInputError(
                 f"observation == {observation!r}, but the episode's product state is in "
-                f"MDP state {int(self.product.mdp_states[memory])}: observe every "
-                f"executed step")
+                f"MDP state {self._mdp_state_of[memory]}: observe every executed step")
         return memory
 
     def memory_info(self, *, env: int = 0) -> dict[str, Any]:
@@ -151,13 +153,13 @@ class SpecificationShield(StatefulShield):
         memory = self._memories.get(env)
         if memory is None:
             return {"automaton_state": None, "product_state": None}
-        return {"automaton_state": self.product.pair(memory)[1], "product_state": memory}
+        return {"automaton_state": self._automaton_state_of[memory], "product_state": memory}
 
     def automaton_state(self, env: int = 0) -> int | None:
         """Sub-environment ``env``'s automaton state (None once its episode left the
         product)."""
         memory = self.memory(env)
-        return None if memory is None else self.product.pair(memory)[1]
+        return None if memory is None else self._automaton_state_of[memory]
 
 
 def _successor_table(product: ProductMDP) -> np.ndarray | None:
