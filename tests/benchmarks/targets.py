@@ -25,6 +25,8 @@ FORMAL_DECISIONS = ("formal: decisions on FrozenLake 8x8 (precomputed shields, t
                     "budget's step)")
 FORMAL_SYNTHESIS = "formal: synthesis on FrozenLake 8x8"
 WRAPPER_GROUP = "wrapper-cliffwalking"
+SPEC_WRAPPER_GROUP = ("formal: a wrapped FrozenLake 8x8 step (gym.make), unsafe-set shield "
+                      "against a specification shield")
 
 
 def per_call(bench: dict[str, Any], stat: str = "median") -> float:
@@ -106,6 +108,12 @@ def targets(benchmarks: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
         rows.append(("lookup-table decision on a continuous observation through BOXES: "
                      "<= 25 % of a CartPole-v1 step", f"{fmt_us(boxes)} vs {fmt_us(step)} µs "
                      f"= {100 * boxes / step:.0f} %", _verdict(boxes <= 0.25 * step)))
+    plain = m.get(SPEC_WRAPPER_GROUP, "test_wrapped_frozen_lake_step[unsafe-set]")
+    spec = m.get(SPEC_WRAPPER_GROUP, "test_wrapped_frozen_lake_step[specification]")
+    if plain and spec:
+        rows.append(("specification-shielded FrozenLake 8x8 step: <= 1.5x a step under the "
+                     "unsafe-set shield", f"{fmt_us(spec)} vs {fmt_us(plain)} µs = "
+                     f"{fmt_ratio(spec / plain)}", _verdict(spec <= 1.5 * plain)))
     raw = m.get(WRAPPER_GROUP, "test_baseline_raw_step")
     for name in ("oracle-no-feature-map", "oracle-live"):
         t = m.get(WRAPPER_GROUP, f"test_wrapped_step[{name}]")

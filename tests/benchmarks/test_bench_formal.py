@@ -45,6 +45,7 @@ from shieldkit.formal import (
     winning_region_shield,
 )
 from shieldkit.formal.storm import sound_environment, storm_state_risk, to_stormpy
+from shieldkit.wrappers import ShieldWrapper
 from tests.benchmarks.constants import measure
 
 N_STATES, N_ACTIONS, N_SUCCESSORS, HORIZON = 100_000, 4, 3, 50
@@ -309,3 +310,36 @@ def test_specification_step(benchmark, specification, case):
     decision = measure(benchmark, DECISION_GROUP, step)
     assert decision.overridden == (case == "blocked")
     assert shield.automaton_state() is not None
+
+
+# ------------------------------------------------------------------ (d) a wrapped step
+SPEC_WRAPPER_GROUP = ("formal: a wrapped FrozenLake 8x8 step (gym.make), unsafe-set shield "
+                      "against a specification shield")
+
+
+def _wrapped_stepper(env):
+    """``step()``: one step of ``env`` with a seeded random action, resetting when done."""
+    actions = iter(np.random.default_rng(0).integers(4, size=10_000_000).tolist())
+    env.reset(seed=0)
+
+    def step():
+        *_, terminated, truncated, _ = env.step(next(actions))
+        if terminated or truncated:
+            env.reset()
+
+    return step
+
+
+@pytest.mark.parametrize("shield", ["none", "unsafe-set", "specification"])
+def test_wrapped_frozen_lake_step(benchmark, frozen_lake, specification, shield):
+    """Goal (issue 19): a specification-shielded step within 1.5x a step under today's
+    unsafe-set shield (the delta shield of the holes)."""
+    from shieldkit.specs.shield import SpecificationShield
+
+    _, mdp = frozen_lake
+    env = gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True)
+    if shield == "unsafe-set":
+        env = ShieldWrapper(env, delta_shield(mdp, 0.1, 10))
+    elif shield == "specification":
+        env = ShieldWrapper(env, SpecificationShield(specification, 0.1, 10))
+    measure(benchmark, SPEC_WRAPPER_GROUP, _wrapped_stepper(env), baseline=shield == "none")
