@@ -7,9 +7,6 @@ int array is not a 0/1 mask: :func:`state_set`).
 
 from __future__ import annotations
 
-import math
-import numbers
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -99,30 +96,3 @@ def number_array(value: Any, name: str, kinds: str, what: str) -> np.ndarray:
                                 f"{array.dtype}), expected a 1-D array of {what}")
     return array
 
-
-def outcomes_of(table: Any, s: int, a: int, n: int) -> Iterator[tuple[float, int, float, bool]]:
-    """The checked outcomes ``(prob, next_state, reward, terminated)`` of ``table[s][a]``
-    (a Gymnasium toy-text ``P``)."""
-    where = f"env.unwrapped.P[{s}][{a}]"
-    try:
-        outcomes = list(table[s][a])
-    except (TypeError, KeyError, IndexError) as exc:
-        raise InvalidInputError(f"{where} is missing or not a list of outcomes: "
-                                f"{type(exc).__name__}: {exc}") from None
-    for outcome in outcomes:
-        try:
-            prob, s2, reward, terminated = outcome
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"{where} holds {shown(outcome)}, expected (prob, "
-                                    f"next_state, reward, terminated)") from None
-        if (not isinstance(s2, numbers.Integral) or isinstance(s2, bool | np.bool_)
-                or not 0 <= int(s2) < n):
-            raise InvalidInputError(f"{where} holds next_state == {s2!r}, expected a state "
-                                    f"in [0, {n})")
-        if (not isinstance(prob, numbers.Real) or isinstance(prob, bool | np.bool_)
-                or not (math.isfinite(float(prob)) and float(prob) >= 0)):
-            raise InvalidInputError(f"{where} holds prob == {prob!r}, expected a finite "
-                                    f"probability >= 0")
-        if not isinstance(reward, numbers.Real):
-            raise InvalidInputError(f"{where} holds reward == {reward!r}, expected a number")
-        yield float(prob), int(s2), float(reward), bool(terminated)

@@ -35,8 +35,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from shieldkit._validation import check_int
+from shieldkit.envs.transition_table import TransitionTable
 from shieldkit.errors import InvalidInputError
-from shieldkit.formal._inputs import outcomes_of, shown, state_set
+from shieldkit.formal._inputs import shown, state_set
 from shieldkit.formal.mdp import FiniteMDP, OutcomePredicate
 from shieldkit.specs.automaton import Automaton
 from shieldkit.specs.labels import Labeller, StateLabels
@@ -365,25 +366,24 @@ def toy_text_mdp(env: Any, unsafe: OutcomePredicate | None = None, *,
         If a state is entered by a terminating and by a non-terminating outcome
         (termination belongs to the transition there, as in Taxi: not expressible).
     """
-    base = getattr(env, "unwrapped", env)
-    table = getattr(base, "P", None)
-    if table is None:
-        raise InvalidInputError(f"env == {env!r} has no transition table env.unwrapped.P")
-    n, k = len(table), len(table[0])
+    table = TransitionTable.from_env(env)
+    n, k = table.n_states, table.n_actions
     unsafe_set = state_set(unsafe_states, n, "unsafe_states")
-    rows, cols, probs = [], [], []
+    failed = unsafe_set[table.next_state]
+    if unsafe is not None:
+        failed |= table.outcomes_where(unsafe)
     ends = np.zeros(n, dtype=bool)
     goes_on: dict[int, tuple[int, int]] = {}
     ending: dict[int, tuple[int, int]] = {}
-    for s in range(n):
-        for a in range(k):
-            for prob, s2, reward, terminated in outcomes_of(table, s, a, n):
-                failed = (unsafe is not None and unsafe(s, a, s2, reward)) or unsafe_set[s2]
-                if not failed and prob > 0:
-                    (ending if terminated else goes_on).setdefault(s2, (s, a))
-                rows.append(s * k + a)
-                cols.append(n if failed else s2)
-                probs.append(prob)
+    entered = ~failed & (table.probability > 0)  # the outcomes that enter their state
+    for s, a, s2, terminated in zip(table.state[entered].tolist(),
+                                    table.action[entered].tolist(),
+                                    table.next_state[entered].tolist(),
+                                    table.terminated[entered].tolist(), strict=True):
+        (ending if terminated else goes_on).setdefault(s2, (s, a))
+    rows = table.state * k + table.action
+    cols = np.where(failed, n, table.next_state)
+    probs = table.probability
     for s2, (s, a) in ending.items():
         if s2 in goes_on:
             raise InvalidInputError(
@@ -391,10 +391,7 @@ def toy_text_mdp(env: Any, unsafe: OutcomePredicate | None = None, *,
                 f"action {a}) and by a non-terminating one (from {goes_on[s2]}): "
                 f"termination is not a property of the state here")
         ends[s2] = True
-    initial = getattr(base, "initial_state_distrib", None)
-    if initial is not None:
-        initial = np.asarray(initial, dtype=np.float64)
-        initial = initial / initial.sum()
+    initial = table.initial
     mdp = FiniteMDP.from_outcomes(n, k, rows, cols, probs, unsafe_states=unsafe_set,
                                   initial=initial)
     ends.setflags(write=False)
