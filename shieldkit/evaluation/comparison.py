@@ -261,3 +261,21 @@ def _fmt_pct(value: float | None) -> str:
 
 def _fmt_range(cell: Mapping[str, float]) -> str:
     return f"{cell['mean']:.4g} [{cell['min']:.4g}, {cell['max']:.4g}]"
+
+
+def prefixed_parts(parts: Mapping[str, Comparison]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The runs and the summaries of several comparisons (the maps or the cases of one
+    reproduction) as one ``results.json`` pair, each shield named ``"<part>/<shield>"``.
+
+    Returns
+    -------
+    shields, summary : dict
+        :meth:`Comparison.to_dict`'s ``"shields"`` and ``"summary"``, merged.
+    """
+    shields: dict[str, Any] = {}
+    summary: dict[str, Any] = {}
+    for name, comparison in parts.items():
+        data = comparison.to_dict()
+        shields.update({f"{name}/{k}": v for k, v in data["shields"].items()})
+        summary.update({f"{name}/{k}": v for k, v in data["summary"].items()})
+    return shields, summary

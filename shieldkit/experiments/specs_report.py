@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shieldkit._io import atomic_write, jsonable
-from shieldkit.evaluation.comparison import BASELINE, Comparison
+from shieldkit.evaluation.comparison import BASELINE, Comparison, prefixed_parts
 from shieldkit.evaluation.figures import new_figure, save_png, smooth
 from shieldkit.experiments.configs import SpecCase, SpecsConfig
 
@@ -113,11 +113,8 @@ class SpecsResults:
     cases: dict[str, CaseResult] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        shields, summary = {}, {}
-        for name, result in self.cases.items():
-            data = result.comparison.to_dict()
-            shields.update({f"{name}/{k}": v for k, v in data["shields"].items()})
-            summary.update({f"{name}/{k}": v for k, v in data["summary"].items()})
+        shields, summary = prefixed_parts({name: result.comparison
+                                           for name, result in self.cases.items()})
         return {"env": self.env, "config": dataclasses.asdict(self.config),
                 "seeds": self.comparison.seeds, "shields": shields, "summary": summary,
                 "cases": {name: r.to_dict() for name, r in self.cases.items()},

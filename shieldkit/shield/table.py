@@ -69,8 +69,8 @@ class DecisionTable:
         #: ``(observation, action) -> Decision`` for every permitted pair: the decision
         #: of a permitted proposal without an environment mask, one lookup away.
         self.permitted_decisions: dict[tuple[Any, int], Any] = {
-            (obs, action): decision for obs, row in self.rows.items()
-            for action, decision in enumerate(row.kept) if decision is not None}
+            (obs, action): row.kept[action] for obs, row in self.rows.items()
+            for action in row.candidates}
 
     def row(self, observation: Any, action_mask: Any = None) -> Row:
         """The row of ``observation`` within ``action_mask`` (array-like of bool or 0/1,
