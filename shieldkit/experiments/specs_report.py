@@ -61,7 +61,7 @@ class CaseResult:
         (violating steps per episode), ``violated_per_agent`` (episodes with a violation
         per agent), ``reward`` (all episodes and the last 10), ``goal``,
         ``reward_change`` (against the unsafe-set shield, absolute), overrides and
-        no-safe-action decisions per episode, and ``beyond_bound`` (:func:`_beyond`)."""
+        no-safe-action decisions per episode, and ``beyond_bound`` (``_beyond``)."""
         if self._key is not None:
             return self._key
         s = self.comparison.summary()

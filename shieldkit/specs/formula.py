@@ -3,23 +3,24 @@
 A specification is ``G phi``: the *past* formula ``phi`` holds at every step. ``phi`` is
 built from propositions and
 
-==================  =========================================================
-``true``, ``false``
-``!a``, ``not a``   negation
-``a & b``           conjunction (also ``and``, ``&&``)
-``a | b``           disjunction (also ``or``, ``||``)
-``a -> b``          implication (also ``=>``, ``implies``), right-associative
-``a <-> b``         equivalence (also ``<=>``, ``iff``)
-``Y a``             yesterday: ``a`` held at the previous step (false at the first)
-``Z a``             weak yesterday: as ``Y``, but true at the first step
-``O a``             once: ``a`` held at some step so far (now included)
-``H a``             historically: ``a`` held at every step so far (now included)
-``a S b``           since: ``b`` held at some step so far, and ``a`` at every step after
-                    it (right-associative: ``a S b S c`` is ``a S (b S c)``)
-``O[<=k] a``        bounded once: ``a`` held within the last ``k`` steps (now included)
-``H[<=k] a``        bounded historically: ``a`` held at each of the last ``k`` steps and
-                    now (fewer at the start of a trace)
-==================  =========================================================
+=====================  ============================================================
+``true``, ``false``    the constants
+``!a``, ``not a``      negation
+``a & b``              conjunction (also ``and``, ``&&``)
+``a | b``              disjunction (also ``or``, ``||``)
+``a -> b``             implication (also ``=>``, ``implies``), right-associative
+``a <-> b``            equivalence (also ``<=>``, ``iff``)
+``Y a``                yesterday: ``a`` held at the previous step (false at the first)
+``Z a``                weak yesterday: as ``Y``, but true at the first step
+``O a``                once: ``a`` held at some step so far (now included)
+``H a``                historically: ``a`` held at every step so far (now included)
+``a S b``              since: ``b`` held at some step so far, and ``a`` at every step
+                       after it (right-associative: ``a S b S c`` is ``a S (b S c)``)
+``O[<=k] a``           bounded once: ``a`` held within the last ``k`` steps (now
+                       included)
+``H[<=k] a``           bounded historically: ``a`` held at each of the last ``k``
+                       steps and now (fewer at the start of a trace)
+=====================  ============================================================
 
 Binding, tightest first: the unary operators, ``S``, ``&``, ``|``, ``->``, ``<->``. A
 leading ``G`` is optional (``"G (p -> O q)"`` and ``"p -> O q"`` are one specification);
