@@ -55,8 +55,8 @@ from shieldkit.shield.rows import Row, readonly
 from shieldkit.shield.scorer import Scorer, check_mask
 from shieldkit.shield.table import build_table
 
-# Precompute decisions only for observation spaces up to this size (memory: about
-# 1 KB per observation and action).
+#: Decisions are precomputed only for observation spaces up to this size (memory: about
+#: 1 KB per observation and action).
 MAX_PRECOMPUTED_OBSERVATIONS = 100_000
 # Exact types of the actions accepted without the full check.
 _INT_TYPES = frozenset({int, np.int8, np.int16, np.int32, np.int64,
