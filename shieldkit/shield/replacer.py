@@ -81,7 +81,9 @@ class Replacer:
             cacheable = self._fixed_fallback and preferences is None
         else:
             action, rejected = self._none_permitted_answer(row, state, proposed, preferences)
-            cacheable = self.none_permitted.precomputable and row.risk_values == row.risk_values
+            # A cached row holds valid risks only (the table is built from them), so the
+            # rule's answer depends on the row alone unless the rule is a callable.
+            cacheable = self.none_permitted.precomputable
         decision = row.replacement(proposed, action)
         if fixed is not None and cacheable:
             fixed[proposed] = (decision, rejected)

@@ -64,8 +64,15 @@ def longest_run(actions):
 def test_the_memory_restricts_and_only_restricts():
     shield, base = run_limit(), Shield(OraclePredictor(model()))
     shield.start_episode(36)
-    for cell in range(48):
-        assert not (shield.action_mask(cell) & ~base.action_mask(cell)).any()
+    for cell in range(48):  # an empty run allows everything the base shield permits
+        np.testing.assert_array_equal(shield.action_mask(cell), base.action_mask(cell))
+    for s in (24, 25):
+        shield.observe(s, RIGHT, s + 1)
+    for cell in range(48):  # a full run removes "right", and only "right"
+        expected = base.action_mask(cell)
+        expected[RIGHT] = False
+        np.testing.assert_array_equal(shield.action_mask(cell), expected)
+    shield.start_episode(36)
     executed = []
     s = 24  # row 2: "right" is safe along the row
     for _ in range(6):
